@@ -85,6 +85,20 @@ class EkfConfig:
       the prior mean puts the mean in the wrong place and shrinks the covariance too much.
     - ``iteration_tol``: the iterated update stops when no state entry moved more than this
       (metres or radians) in an iteration.
+    - ``jacobians``: where the Jacobians are evaluated.  ``"current"`` (default) is the
+      textbook EKF: at the latest estimate.  ``"first_estimates"`` is the first-estimates
+      Jacobian EKF (FEJ-EKF; Huang, Mourikis & Roumeliotis, "Observability-based rules for
+      designing consistent EKF SLAM estimators", IJRR 29(5), 2010): each landmark's measurement
+      Jacobian is evaluated at the landmark's *first* estimate and the robot's propagated
+      (pre-update) position, and the propagation Jacobian uses the difference of propagated
+      positions, ``F_x[:2, 2] = J (p_{k+1|k} - p_{k|k-1})``.  The textbook EKF linearises the
+      same landmark at different points over time and so gains information along directions
+      no range-bearing measurement observes -- a rotation and translation of the whole map --
+      and its heading variance shrinks below anything the data supports (over-confident after a
+      long drift, the classic EKF SLAM inconsistency).  With first estimates the linearised
+      system keeps those three unobservable directions.  The innovation is still
+      ``z - h(x)`` at the current estimate.  It is a one-linearisation method: it cannot be
+      combined with ``iterations > 1``.
     """
 
     landmark_init: Literal["inverse", "placeholder"] = "inverse"
@@ -93,6 +107,7 @@ class EkfConfig:
     growth_factor: float = 2.0
     iterations: int = 1
     iteration_tol: float = 1e-6
+    jacobians: Literal["current", "first_estimates"] = "current"
 
     def __post_init__(self) -> None:
         if self.landmark_init not in ("inverse", "placeholder"):
@@ -112,6 +127,15 @@ class EkfConfig:
         tol = self.iteration_tol
         if not (math.isfinite(tol) and tol > 0):
             raise ConfigError(f"ekf.iteration_tol must be positive, got {tol!r}")
+        if self.jacobians not in ("current", "first_estimates"):
+            raise ConfigError(
+                f"ekf.jacobians must be 'current' or 'first_estimates', got {self.jacobians!r}"
+            )
+        if self.jacobians == "first_estimates" and self.iterations > 1:
+            raise ConfigError(
+                "ekf.jacobians = 'first_estimates' linearises once per update; it cannot be "
+                f"combined with ekf.iterations = {self.iterations} (use 1)"
+            )
 
 
 def _check_psd3(cov: FloatArray, what: str) -> FloatArray:
@@ -170,6 +194,11 @@ class EkfSlam:
         self._pbuf: FloatArray = np.zeros((dim, dim))
         self._x[:3] = initial_pose.as_array()
         self._pbuf[:3, :3] = 0.5 * (cov0 + cov0.T)
+        self._fej = self.config.jacobians == "first_estimates"
+        # first-estimates bookkeeping: every landmark's first estimate, and the robot position
+        # as last propagated (before the updates at that stamp)
+        self._first: FloatArray = np.zeros((self._cap, 2))
+        self._lin_xy: FloatArray = self._x[:2].copy()
         self._ids: list[int] = []
         self._index_of: dict[int, int] = {}
         self._next_id = 0
@@ -254,6 +283,9 @@ class EkfSlam:
         p = self._pbuf
         positions = x[3:n].reshape(m, 2).copy()
         z, h_r, h_m = models.observe_many(x[:3], positions)
+        if self._fej:  # the update's own Jacobians (z stays at the current estimate)
+            lin = np.array([self._lin_xy[0], self._lin_xy[1], x[2]])
+            _, h_r, h_m = models.observe_many(lin, self._first[:m])
         p_rr = self._robot_cov()
         p_rm = p[3:n, :3].reshape(m, 2, 3).transpose(0, 2, 1)  # (m, 3, 2), from P_mr
         p_mm = self._landmark_blocks()
@@ -327,6 +359,10 @@ class EkfSlam:
         n = self.dim
         p = self._pbuf
         new, f_x, f_u = models.motion(self._x[:3], delta)
+        if self._fej:
+            f_x[0, 2] = -(float(new[1]) - float(self._lin_xy[1]))
+            f_x[1, 2] = float(new[0]) - float(self._lin_xy[0])
+            self._lin_xy = new[:2].copy()
         self._x[:3] = new
         p_rr = f_x @ self._robot_cov() @ f_x.T + f_u @ cov_u @ f_u.T
         p[:3, :3] = 0.5 * (p_rr + p_rr.T)
@@ -548,8 +584,17 @@ class EkfSlam:
         dx, dy = float(x[a]) - px, float(x[a + 1]) - py
         q = max(dx * dx + dy * dy, models.MIN_SQUARED_RANGE_M2)
         r = math.sqrt(q)
+        hx, hy, hq, hr = dx, dy, q, r
+        if self._fej:  # Jacobian at the first estimates (see EkfConfig.jacobians)
+            hx = float(self._first[j, 0]) - float(self._lin_xy[0])
+            hy = float(self._first[j, 1]) - float(self._lin_xy[1])
+            hq = max(hx * hx + hy * hy, models.MIN_SQUARED_RANGE_M2)
+            hr = math.sqrt(hq)
         h = np.array(
-            [[-dx / r, -dy / r, 0.0, dx / r, dy / r], [dy / q, -dx / q, -1.0, -dy / q, dx / q]]
+            [
+                [-hx / hr, -hy / hr, 0.0, hx / hr, hy / hr],
+                [hy / hq, -hx / hq, -1.0, -hy / hq, hx / hq],
+            ]
         )
         cols = [0, 1, 2, a, a + 1]
         # the five columns H touches; above the diagonal they are read from the mirrored rows
@@ -688,9 +733,11 @@ class EkfSlam:
         dim = 3 + 2 * cap
         x = np.zeros(dim)
         pbuf = np.zeros((dim, dim))
+        first = np.zeros((cap, 2))
         x[:n] = self._x[:n]
         pbuf[:n, :n] = self._pbuf[:n, :n]
-        self._x, self._pbuf, self._cap = x, pbuf, cap
+        first[: len(self._ids)] = self._first[: len(self._ids)]
+        self._x, self._pbuf, self._cap, self._first = x, pbuf, cap, first
         log.debug("covariance capacity grown to %d landmarks", cap)
 
     def _add_landmark(self, obs: Observations, a: Association) -> ObservationOutcome:
@@ -715,6 +762,7 @@ class EkfSlam:
             x[:3], float(obs.range_m[i]), float(obs.bearing_rad[i])
         )
         x[n : n + 2] = mean
+        self._first[len(self._ids)] = mean
         if self.config.landmark_init == "inverse":
             p_rr = self._robot_cov()
             p_r = np.empty((3, n))  # the robot rows P_r,: of the full matrix

@@ -409,6 +409,38 @@ def test_update_report_carries_innovation_covariance_and_mahalanobis() -> None:
     np.testing.assert_allclose(belief.hph[j], h @ p @ h.T, atol=1e-12)
 
 
+def test_first_estimates_update_linearises_at_the_first_landmark_estimate() -> None:
+    """FEJ-EKF: the innovation is taken at the current estimate, ``H`` at the landmark's first
+    estimate and the pre-update robot position; the belief's ``H P H^T`` is that same ``H``."""
+    ekf = _populated(EkfConfig(jacobians="first_estimates"))
+    d = Pose2(0.1, 0.0, 0.02)
+    ekf.predict(_step(4 * 100_000_000, d, Pose2(0.3, 0.03, 0.15) @ d))  # now x = x_{k|k-1}
+    x, p = ekf.state, ekf.covariance
+    belief = ekf.belief()
+    j = int(np.flatnonzero(belief.landmark_ids == 4)[0])
+    # the first estimate of landmark 4: observed at (1.0, 0.3) from the start pose
+    first = np.array([math.cos(0.3), math.sin(0.3)])
+    assert np.hypot(*(x[3 + 2 * j : 5 + 2 * j] - first)) > 1e-4  # it has moved since
+    report = ekf.update(_obs([0.9], [0.3], [4], stamp_ns=10**9))
+    (out,) = report.outcomes
+    zhat, _, _ = models.observe(x[:3], x[3 + 2 * j : 5 + 2 * j])
+    _, h_r, h_m = models.observe(x[:3], first)
+    h = np.zeros((2, len(x)))
+    h[:, :3], h[:, 3 + 2 * j : 5 + 2 * j] = h_r, h_m
+    s = h @ p @ h.T + np.diag([0.05**2, 0.02**2])
+    y = np.array([0.9 - zhat[0], wrap_angle(0.3 - float(zhat[1]))])
+    assert out.innovation is not None
+    assert out.innovation_cov is not None
+    np.testing.assert_allclose(out.innovation, y, atol=1e-12)
+    np.testing.assert_allclose(out.innovation_cov, s, atol=1e-12)
+    np.testing.assert_allclose(belief.hph[j], h @ p @ h.T, atol=1e-12)
+    np.testing.assert_allclose(belief.predicted[j], zhat, atol=1e-12)
+    # and the covariance update is the Kalman update with that H
+    k_gain = p @ h.T @ np.linalg.inv(s)
+    np.testing.assert_allclose(ekf.covariance, p - k_gain @ s @ k_gain.T, atol=1e-12)
+    np.testing.assert_allclose(ekf.state, x + k_gain @ y, atol=1e-12)
+
+
 def test_joint_hph_has_cross_terms_and_refuses_a_stale_belief() -> None:
     ekf = _populated()
     x, p = ekf.state, ekf.covariance
@@ -554,6 +586,10 @@ def test_config_rejects_bad_values() -> None:
         EkfConfig(growth_factor=1.0)
     with pytest.raises(ConfigError, match="placeholder_variance_m2"):
         EkfConfig(placeholder_variance_m2=-1.0)
+    with pytest.raises(ConfigError, match="jacobians"):
+        EkfConfig(jacobians="latest")  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="iterations"):
+        EkfConfig(jacobians="first_estimates", iterations=3)
 
 
 # --------------------------------------------------------------------------------------------
@@ -834,6 +870,7 @@ def run_recording(
     sensor: str,
     policy: str,
     initial_cov: FloatArray | None = None,
+    config: EkfConfig | None = None,
 ) -> SimResult:
     """Stream a recording through the front end into the filter, in time order: wheel samples
     -> :class:`WheelOdometry` -> predict; fake-sensor samples (``sensor="fake"``) or lidar scans
@@ -844,7 +881,7 @@ def run_recording(
         recording.robot, WheelNoise(**recording.metadata["wheel_noise"]), recording.initial_pose
     )
     ekf = EkfSlam(
-        EkfConfig(),
+        config or EkfConfig(),
         initial_pose=recording.initial_pose,
         initial_cov=np.diag([1e-12, 1e-12, 1e-12]) if initial_cov is None else initial_cov,
         policy=make_policy(AssociationConfig(policy=policy)),  # type: ignore[arg-type]
@@ -918,10 +955,15 @@ def test_landmark_field_lidar_mahalanobis_maps_every_seen_cylinder_once() -> Non
     assert result.odometry.distance_to(result.truth) > 0.1
 
 
-def _sim_nees_interval(world: str, seeds: range, duration_s: float) -> tuple[float, float, float]:
+def _sim_nees_interval(
+    world: str, seeds: range, duration_s: float, config: EkfConfig | None = None
+) -> tuple[float, float, float]:
     nees = [
         run_recording(
-            simulate(world, seed=seed, duration_s=duration_s), sensor="fake", policy="known"
+            simulate(world, seed=seed, duration_s=duration_s),
+            sensor="fake",
+            policy="known",
+            config=config,
         ).nees
         for seed in seeds
     ]
@@ -930,11 +972,44 @@ def _sim_nees_interval(world: str, seeds: range, duration_s: float) -> tuple[flo
     return float(np.mean(nees)), float(lo), float(hi)
 
 
-def test_simulated_pose_nees_over_30_seeds_is_inside_the_chi_square_interval() -> None:
+@pytest.mark.parametrize("jacobians", ["current", "first_estimates"])
+def test_simulated_pose_nees_over_30_seeds_is_inside_the_chi_square_interval(
+    jacobians: str,
+) -> None:
     """The simulator's slip and sensor noise against the filter's model (front end's noise
-    objects): 30 seeds of 20 s in the basic world, fake sensor, known ids, start known exactly."""
-    mean, lo, hi = _sim_nees_interval("basic", range(30), 20.0)
+    objects): 30 seeds of 20 s in the basic world, fake sensor, known ids, start known exactly;
+    the textbook EKF and the first-estimates Jacobian EKF."""
+    config = EkfConfig(jacobians=jacobians)  # type: ignore[arg-type]
+    mean, lo, hi = _sim_nees_interval("basic", range(30), 20.0, config)
     assert lo <= mean <= hi, (mean, lo, hi)
+
+
+def test_first_estimates_jacobians_keep_the_unobservable_heading_uncertainty() -> None:
+    """Range-bearing landmarks never observe a rotation of the whole map about the start, so
+    the robot's heading variance cannot fall below the start's (landmarks unknown at first).
+    The textbook EKF, linearising each landmark at a different estimate every time, gains that
+    information anyway (seen here: below half of it within two minutes); the FEJ-EKF keeps it
+    (Huang, Mourikis & Roumeliotis, IJRR 2010) and is no less accurate."""
+    sigma0 = 0.05
+    cov0 = np.diag([1e-4, 1e-4, sigma0**2])
+    lowest = {}
+    error = {}
+    for jacobians in ("current", "first_estimates"):
+        config = EkfConfig(jacobians=jacobians)  # type: ignore[arg-type]
+        result = run_recording(
+            simulate("landmark_field", seed=0, duration_s=120.0),
+            sensor="fake",
+            policy="known",
+            initial_cov=cov0,
+            config=config,
+        )
+        assert result.ekf.landmark_count >= 10
+        lowest[jacobians] = min(p.cov[2, 2] for p in result.ekf.trajectory()) / sigma0**2
+        error[jacobians] = result.ekf.pose().distance_to(result.truth)
+        np.linalg.cholesky(result.ekf.covariance)
+    assert lowest["current"] < 0.5, lowest
+    assert lowest["first_estimates"] >= 0.999, lowest
+    assert error["first_estimates"] <= max(1.5 * error["current"], 0.02), error
 
 
 @pytest.mark.slow

@@ -242,6 +242,11 @@ def test_shipped_parameters_load_typed() -> None:
     assert params.odometry_latency_s == pytest.approx(0.19)
     assert params.motion.a3 > 0
     assert params.initial.cov().shape == (3, 3)
+    from twinslam.compare.cli import _mrclam_backend_options
+
+    options = _mrclam_backend_options()  # the EKF on this data is the first-estimates EKF
+    assert options["ekf"].jacobians == "first_estimates"
+    assert options["ekf"].iterations == 1
 
 
 def test_parameter_file_errors_name_the_field(tmp_path: Path) -> None:
@@ -310,6 +315,7 @@ def _run_slice(kind: str, robot: int, association: str = "known") -> tuple[float
     With an ``association`` other than ``known`` the barcodes are removed before the update."""
     import dataclasses
 
+    from twinslam.compare.cli import _mrclam_backend_options
     from twinslam.ekf.slam import EkfSlam
     from twinslam.frontend.odometry import VelocityOdometry
     from twinslam.frontend.sources.mrclam import mrclam_policy, observations
@@ -328,10 +334,11 @@ def _run_slice(kind: str, robot: int, association: str = "known") -> tuple[float
     start = truth[k0].pose
     policy = mrclam_policy(association, params)
     cov0 = params.initial.cov()
+    options = _mrclam_backend_options()  # what `twinslam run --mrclam` uses
     backend: EkfSlam | GraphSlam = (
-        EkfSlam(initial_pose=start, initial_cov=cov0, policy=policy)
+        EkfSlam(options["ekf"], initial_pose=start, initial_cov=cov0, policy=policy)
         if kind == "ekf"
-        else GraphSlam(initial_pose=start, initial_cov=cov0, policy=policy)
+        else GraphSlam(options["graph"], initial_pose=start, initial_cov=cov0, policy=policy)
     )
     odom = VelocityOdometry(params.motion, start)
     in_force: VelocitySample | None = None

@@ -119,15 +119,20 @@ mrclam:
       rigid_tolerance_per_m: 0.05
 
 # Node `mrclam_backends`: the back ends' options for this dataset (EkfConfig / GraphConfig
-# fields), read by bench/mrclam_report.py.
-# ekf.iterations: the iterated EKF update (all matched observations of a camera frame in one
-# joint update, relinearised up to 4 times).  Chosen on robot 3: known association ATE 0.307 m
-# and median NEES 5.1 against 0.325 m and 5.8 with the ordinary EKF (iterations 1); jcbb with
-# the careful rules 0.206 m against 0.233 m.  It costs run time (up to four linearisations of
-# each frame's joint update); on a loaded 2-core machine the EKF ran at x200-x400 real time.  The graph keeps its defaults (QR elimination, no robust kernel: the
-# association gates see the outliers; Huber or Cauchy at 3 sigma changed nothing on robot 3).
+# fields), read by `twinslam run --mrclam` and bench/mrclam_report.py.
+# ekf.jacobians = first_estimates: the first-estimates Jacobian EKF (FEJ-EKF, Huang, Mourikis &
+# Roumeliotis, IJRR 2010).  The textbook EKF linearises each landmark at a different estimate
+# every time and gains information about the map's global heading that range-bearing data
+# never carries: after the first long stretch without landmarks it held a heading error of
+# 0.35 rad with a standard deviation of 0.05 rad (robot 2; median pose NEES ~100).  Chosen on
+# robot 3 against the alternatives, each one run of `bench/mrclam_report.py`: known
+# association ATE 0.189 m and median NEES 1.16 (FEJ) against 0.325 m / 5.80 (textbook EKF) and
+# 0.307 m / 5.11 (iterated EKF, 4 linearisations per frame); jcbb with the careful rules 0.183 m
+# against 0.233 m and 0.206 m.  FEJ linearises once (ekf.iterations stays 1), so it also costs
+# less than the iterated update.  The graph keeps its defaults (QR elimination, no robust kernel:
+# the association gates see the outliers; Huber or Cauchy at 3 sigma changed nothing on robot 3).
 mrclam_backends:
   ros__parameters:
     ekf:
-      iterations: 4
+      jacobians: first_estimates
     graph: {}
