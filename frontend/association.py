@@ -18,9 +18,11 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Literal, Protocol
 
 import numpy as np
+from scipy.linalg.lapack import dtrtrs
 from scipy.optimize import linear_sum_assignment
 from scipy.stats import chi2
 
@@ -381,6 +383,17 @@ class MahalanobisPolicy:
 # --------------------------------------------------------------------------------------------
 
 
+@lru_cache(maxsize=64)
+def _joint_gates_cached(confidence: float, levels: int) -> tuple[float, ...]:
+    return tuple(float(g) for g in chi2.ppf(confidence, 2 * np.arange(1, levels + 1)))
+
+
+def _joint_gates(confidence: float, levels: int) -> tuple[float, ...]:
+    """The chi-square gates of hypotheses with 1..``levels`` pairings (2 dof each), cached:
+    ``chi2.ppf`` costs more than a small frame's whole search."""
+    return _joint_gates_cached(float(confidence), int(levels))
+
+
 class JcbbPolicy:
     """Joint compatibility branch and bound (Neira & Tardos, "Data association in stochastic
     mapping using the joint compatibility test", IEEE Trans. Robotics and Automation 17(6),
@@ -466,28 +479,57 @@ class JcbbPolicy:
                 f"({2 * len(union)}, {2 * len(union)}) matrix, got shape {joint.shape}"
             )
         slot = {j: t for t, j in enumerate(union)}
-        gates = chi2.ppf(self.confidence, 2 * np.arange(1, len(pairable) + 1))
+        gates = _joint_gates(self.confidence, len(pairable))
         n_levels = len(pairable)
         deadline = time.monotonic() + self.max_time_s
         state = {"nodes": 0, "stopped": False}
         best_pairs: list[tuple[int, int]] = []
         best_d2 = math.inf
+        empty = np.zeros((0, 0))
 
-        def joint_d2(pairs: list[tuple[int, int]]) -> float:
-            rows = np.array([2 * slot[j] + e for _, j in pairs for e in (0, 1)])
-            c = joint[np.ix_(rows, rows)].copy()
-            for t, (i, _) in enumerate(pairs):
-                c[2 * t : 2 * t + 2, 2 * t : 2 * t + 2] += observations.cov[i]
-            nu = np.concatenate([inn.y[i, j] for i, j in pairs])
-            try:
-                chol = np.linalg.cholesky(c)
-            except np.linalg.LinAlgError:
-                return math.inf
-            w = np.linalg.solve(chol, nu)
-            return float(w @ w)
+        def extend(
+            pairs: list[tuple[int, int]], chol: FloatArray, white: FloatArray, i: int, j: int
+        ) -> tuple[FloatArray, FloatArray, float] | None:
+            """The joint test of ``pairs + (i, j)`` from that of ``pairs``: with ``C = L L^T``
+            and ``w = L^-1 nu`` of the hypothesis so far, the new block row of the Cholesky
+            factor is ``[X^T, L_D]`` with ``X = L^-1 B`` and ``L_D L_D^T = D - X^T X``, and the
+            joint ``d2`` grows by ``|L_D^-1 (nu_ij - X^T w)|^2``: O(t^2) per node, not O(t^3)."""
+            new = 2 * slot[j]
+            d = joint[new : new + 2, new : new + 2] + observations.cov[i]
+            nu = inn.y[i, j]
+            if pairs:
+                rows = [2 * slot[jj] + e for _, jj in pairs for e in (0, 1)]
+                x, info = dtrtrs(chol, joint[rows, new : new + 2], lower=1)  # LAPACK: L^-1 B
+                if info != 0:
+                    return None
+                d = d - x.T @ x
+                nu = nu - x.T @ white
+            a, b, c = float(d[0, 0]), float(d[1, 0]), float(d[1, 1])
+            if a <= 0.0:
+                return None
+            l00 = math.sqrt(a)
+            l10 = b / l00
+            rest = c - l10 * l10
+            if rest <= 0.0:
+                return None
+            l11 = math.sqrt(rest)
+            w0 = float(nu[0]) / l00
+            w1 = (float(nu[1]) - l10 * w0) / l11
+            t = len(white)
+            grown = np.zeros((t + 2, t + 2))
+            grown[:t, :t] = chol
+            if pairs:
+                grown[t:, :t] = x.T
+            grown[t, t], grown[t + 1, t], grown[t + 1, t + 1] = l00, l10, l11
+            return grown, np.concatenate([white, [w0, w1]]), w0 * w0 + w1 * w1
 
         def visit(
-            level: int, pairs: list[tuple[int, int]], used: frozenset[int], d2: float
+            level: int,
+            pairs: list[tuple[int, int]],
+            used: frozenset[int],
+            d2: float,
+            chol: FloatArray,
+            white: FloatArray,
         ) -> None:
             nonlocal best_pairs, best_d2
             if state["stopped"]:
@@ -508,14 +550,16 @@ class JcbbPolicy:
                     state["stopped"] = True
                     return
                 state["nodes"] += 1
-                trial = [*pairs, (i, jj)]
-                trial_d2 = joint_d2(trial)
-                if trial_d2 < gates[len(trial) - 1]:
-                    visit(level + 1, trial, used | {jj}, trial_d2)
+                grown = extend(pairs, chol, white, i, jj)
+                if grown is None:
+                    continue
+                trial_d2 = d2 + grown[2]
+                if trial_d2 < gates[len(pairs)]:
+                    visit(level + 1, [*pairs, (i, jj)], used | {jj}, trial_d2, grown[0], grown[1])
             if len(pairs) + remaining - 1 >= len(best_pairs):
-                visit(level + 1, pairs, used, d2)
+                visit(level + 1, pairs, used, d2, chol, white)
 
-        visit(0, [], frozenset(), 0.0)
+        visit(0, [], frozenset(), 0.0, empty, np.zeros(0))
         self.last_nodes = int(state["nodes"])
         if state["stopped"]:
             log.debug(

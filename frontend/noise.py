@@ -85,10 +85,15 @@ class VelocityNoise:
             lateral_std_m_s=self.lateral_std_m_s,
         )
 
-    def velocity_cov(self, v_m_s: float, w_rad_s: float) -> FloatArray:
-        """2x2 covariance of the true ``(v, w)``."""
+    def sigmas(self, v_m_s: float, w_rad_s: float) -> tuple[float, float]:
+        """``(sigma_v, sigma_w)`` of the true ``(v, w)``."""
         sv = self.a1 * abs(v_m_s) + self.a2 * abs(w_rad_s) + self.v_floor_m_s
         sw = self.a3 * abs(v_m_s) + self.a4 * abs(w_rad_s) + self.w_floor_rad_s
+        return sv, sw
+
+    def velocity_cov(self, v_m_s: float, w_rad_s: float) -> FloatArray:
+        """2x2 covariance of the true ``(v, w)``."""
+        sv, sw = self.sigmas(v_m_s, w_rad_s)
         return np.diag([sv * sv, sw * sw])
 
 

@@ -15,7 +15,7 @@ import numpy as np
 
 from twinslam.frontend.errors import InputError
 from twinslam.frontend.noise import VelocityNoise, WheelNoise
-from twinslam.frontend.se2 import Pose2, Twist2D, integrate_twist
+from twinslam.frontend.se2 import Pose2, integrate_twist
 from twinslam.frontend.types import (
     FloatArray,
     OdometryStep,
@@ -117,19 +117,39 @@ class VelocityOdometry:
         return self._pose
 
     def advance(self, stamp_ns: int) -> OdometryStep | None:
-        """Integrate the current velocity up to ``stamp_ns`` without a new command."""
+        """Integrate the current velocity up to ``stamp_ns`` without a new command.
+
+        The arc ``(s, a) = (v dt, w dt)`` gives ``delta = (s f(a), s g(a), a)`` (the SE(2)
+        exponential of :func:`integrate_twist`) and ``cov = J diag(dt^2 sigma_v^2,
+        dt^2 sigma_w^2) J^T`` with ``J`` of :func:`increment_jacobian`, written out in scalars:
+        this runs once per odometry sample (~67 Hz on MR.CLAM), where small-matrix numpy calls
+        would cost more than the arithmetic.
+        """
         last = self._last
         if last is None or stamp_ns <= last.stamp_ns:
             return None
         dt = seconds(stamp_ns - last.stamp_ns)
-        s, a = last.v_m_s * dt, last.w_rad_s * dt
-        delta = integrate_twist(Twist2D(a, s, 0.0))
-        j = increment_jacobian(s, a)
-        cov_u = dt * dt * self._noise.velocity_cov(last.v_m_s, last.w_rad_s)
-        cov = j @ cov_u @ j.T
-        cov[1, 1] += (dt * self._noise.lateral_std_m_s) ** 2
+        v, w = last.v_m_s, last.w_rad_s
+        s, a = v * dt, w * dt
+        f, g, df, dg = _arc_coefficients(a)
+        delta = Pose2(s * f, s * g, a)
+        sigma_v, sigma_w = self._noise.sigmas(v, w)
+        var_s, var_a = (dt * sigma_v) ** 2, (dt * sigma_w) ** 2
+        j1, j2 = s * df, s * dg  # the rotation column of J; the distance column is (f, g, 0)
+        lateral = (dt * self._noise.lateral_std_m_s) ** 2
+        cov = np.array(
+            [
+                [var_s * f * f + var_a * j1 * j1, var_s * f * g + var_a * j1 * j2, var_a * j1],
+                [
+                    var_s * f * g + var_a * j1 * j2,
+                    var_s * g * g + var_a * j2 * j2 + lateral,
+                    var_a * j2,
+                ],
+                [var_a * j1, var_a * j2, var_a],
+            ]
+        )
         self._pose = self._pose @ delta
-        self._last = VelocitySample(stamp_ns, last.v_m_s, last.w_rad_s)
+        self._last = VelocitySample(stamp_ns, v, w)
         return OdometryStep(stamp_ns, last.stamp_ns, delta, cov, self._pose)
 
     def step(self, sample: VelocitySample) -> OdometryStep | None:

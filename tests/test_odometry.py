@@ -105,3 +105,25 @@ def test_velocity_odometry_covariance_matches_monte_carlo() -> None:
     deltas = np.array([_increment(a * dt, b * dt) for a, b in vw])
     deltas[:, 1] += rng.normal(0.0, dt * noise.lateral_std_m_s, len(deltas))  # sideways skid
     assert step.cov == pytest.approx(np.cov(deltas.T), rel=0.06, abs=1e-9)
+
+
+@pytest.mark.parametrize(("v", "w", "dt"), [(0.2, 0.0, 0.015), (0.1, 0.8, 0.5), (0.0, -0.3, 1.4)])
+def test_velocity_odometry_step_is_the_exponential_and_the_jacobian_sandwich(
+    v: float, w: float, dt: float
+) -> None:
+    """The scalar write-out of a velocity step equals its matrix definition: ``delta`` is the
+    SE(2) exponential of the arc and ``cov = J diag(dt^2 sigma^2) J^T + lateral`` with ``J``
+    from :func:`increment_jacobian`."""
+    noise = VelocityNoise(a1=0.1, a2=0.3, a3=1.9, a4=1.0, v_floor_m_s=0.05, lateral_std_m_s=0.02)
+    odo = VelocityOdometry(noise, Pose2(1.0, 2.0, 0.5))
+    odo.step(VelocitySample(0, v, w))
+    step = odo.step(VelocitySample(int(dt * 1e9), 0.0, 0.0))
+    assert step is not None
+    s, a = v * dt, w * dt
+    expected = integrate_twist(Twist2D(a, s, 0.0))
+    np.testing.assert_allclose(step.delta.as_array(), expected.as_array(), atol=1e-15)
+    j = increment_jacobian(s, a)
+    cov = j @ (dt * dt * noise.velocity_cov(v, w)) @ j.T
+    cov[1, 1] += (dt * noise.lateral_std_m_s) ** 2
+    np.testing.assert_allclose(step.cov, cov, rtol=1e-13, atol=1e-18)
+    assert odo.pose == Pose2(1.0, 2.0, 0.5) @ step.delta
