@@ -448,11 +448,6 @@ class BackendResult:
     failed_updates: int
 
 
-#: Odometry steps (~67 Hz) are composed into one predict per 100 ms and at every camera frame:
-#: exact in the mean, first order in the covariance (the EKF predict's own linearisation).
-COMPOSE = KeyframeConfig(
-    enabled=True, max_distance_m=0.05, max_rotation_rad=0.05, max_interval_s=0.1
-)
 
 
 def rigid_fit_rmse(est: FloatArray, ref: FloatArray) -> float:
@@ -508,7 +503,8 @@ def run_backend(
             initial_pose=start_pose, initial_cov=cov0, policy=policy,
         )
     odom = VelocityOdometry(params.motion, start_pose)
-    keyframer = Keyframer(COMPOSE)
+    # odometry steps composed as `mrclam_backends.keyframes` says (one predict per ~100 ms)
+    keyframer = Keyframer(build(KeyframeConfig, cfg.get("keyframes", {})))
     votes: dict[int, dict[int, int]] = {}
     decisions: list[tuple[int, int | None]] = []  # (true id, assigned landmark id)
     matched = rejected = failures = 0
@@ -744,7 +740,7 @@ def backend_configs(path: Path | None) -> dict[str, object]:
         values = load_parameters(p, BACKENDS_NODE)
     except TwinslamError:
         return {}
-    return {k: dict(v) for k, v in values.items() if k in ("ekf", "graph")}
+    return {k: dict(v) for k, v in values.items() if k in ("ekf", "graph", "keyframes")}
 
 
 def markdown_tables(results: Sequence[tuple[int, BackendResult]]) -> str:

@@ -242,7 +242,7 @@ def _summary(evaluation: Evaluation) -> str:
     m = evaluation.metrics()
     lines = [
         f"{'estimator':<12} {'ATE RMSE [m]':>13} {'final pos [m]':>14} {'landmarks':>10} "
-        f"{'NEES mean':>10} {'runtime [s]':>12}"
+        f"{'NEES mean':>10} {'NEES median':>12} {'right %':>8} {'runtime [s]':>12}"
     ]
 
     def f(v: Any, spec: str) -> str:
@@ -258,6 +258,7 @@ def _summary(evaluation: Evaluation) -> str:
             f"{name:<12} {f(e['ate_rmse_m'], '.4f'):>13}"
             f" {f(e['final_position_error_m'], '.4f'):>14}"
             f" {f(e['landmarks']['estimated'], 'd'):>10} {f(e['nees_mean'], '.2f'):>10}"
+            f" {f(e['nees_median'], '.2f'):>12} {f(_percent(e), '.1f'):>8}"
             f" {f(e['runtime_s'], '.2f'):>12}"
         )
     p = m["parity"]
@@ -268,6 +269,12 @@ def _summary(evaluation: Evaluation) -> str:
             f"landmarks RMS {f(p['landmark_diff_rms_m'], '.4f')} m"
         )
     return "\n".join(lines)
+
+
+def _percent(e: dict[str, Any]) -> float | None:
+    """Assignments to the right landmark in percent (``None`` without true identities)."""
+    right = e["association"]["right_fraction"]
+    return None if right is None else 100.0 * right
 
 
 def _run_one(config: RunConfig, out: Path, a: argparse.Namespace) -> Evaluation:
@@ -318,6 +325,7 @@ def _mrclam_backend_options() -> dict[str, Any]:
     ``datasets/mrclam.yaml``): the same for every robot, saved in each run's config.yaml."""
     from importlib.resources import as_file, files
 
+    from twinslam.compare.runner import KeyframeConfig
     from twinslam.ekf.slam import EkfConfig
     from twinslam.frontend.config import build, load_parameters
     from twinslam.graph.slam import GraphConfig
@@ -327,6 +335,7 @@ def _mrclam_backend_options() -> dict[str, Any]:
     return {
         "ekf": build(EkfConfig, node.get("ekf"), "mrclam_backends.ekf"),
         "graph": build(GraphConfig, node.get("graph"), "mrclam_backends.graph"),
+        "keyframes": build(KeyframeConfig, node.get("keyframes"), "mrclam_backends.keyframes"),
     }
 
 
@@ -349,6 +358,8 @@ def _write_robot_summary(evaluations: list[tuple[int | None, Evaluation]], where
                     "landmarks_estimated": e["landmarks"]["estimated"],
                     "landmark_rmse_m": e["landmarks"]["rmse_m"],
                     "nees_mean": e["nees_mean"],
+                    "nees_median": e["nees_median"],
+                    "right_percent": _percent(e),
                     "runtime_s": e["runtime_s"],
                     "error": e["error"],
                 }
@@ -359,14 +370,15 @@ def _write_robot_summary(evaluations: list[tuple[int | None, Evaluation]], where
 
     lines = [
         "| robot | estimator | ATE RMSE [m] | final position [m] | landmarks | landmark RMSE [m] "
-        "| NEES mean | runtime [s] |",
-        "|---|---|---|---|---|---|---|---|",
+        "| NEES mean | NEES median | right % | runtime [s] |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
             f"| {r['robot']} | {r['estimator']} | {f(r['ate_rmse_m'], '.3f')} "
             f"| {f(r['final_position_error_m'], '.3f')} | {f(r['landmarks_estimated'], 'd')} "
             f"| {f(r['landmark_rmse_m'], '.3f')} | {f(r['nees_mean'], '.2f')} "
+            f"| {f(r['nees_median'], '.2f')} | {f(r['right_percent'], '.1f')} "
             f"| {f(r['runtime_s'], '.2f')} |"
         )
     table = "\n".join(lines) + "\n"

@@ -30,7 +30,8 @@ from __future__ import annotations
 
 import enum
 import math
-from collections.abc import Sequence
+from collections import Counter
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -402,6 +403,7 @@ class Consistency:
     """NEES of the pose and NIS of the updates against their 95 % chi-square bands."""
 
     nees_mean: float | None
+    nees_median: float | None
     nees_inside: float | None
     nees_band: tuple[float, float]
     nees_count: int
@@ -423,6 +425,7 @@ def consistency(nees: FloatArray | None, nis: NisSeries) -> Consistency:
     finite = np.asarray([] if nees is None else nees[np.isfinite(nees)], dtype=np.float64)
     return Consistency(
         nees_mean=float(np.mean(finite)) if len(finite) else None,
+        nees_median=float(np.median(finite)) if len(finite) else None,
         nees_inside=_inside(finite, nees_band),
         nees_band=nees_band,
         nees_count=len(finite),
@@ -430,4 +433,51 @@ def consistency(nees: FloatArray | None, nis: NisSeries) -> Consistency:
         nis_inside=_inside(nis.nis, nis_band),
         nis_band=nis_band,
         nis_count=len(nis.nis),
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# data association against the true identities
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class AssociationScores:
+    """How often an estimator's association chose the right landmark.
+
+    Each estimated landmark is owned by the true landmark most of its observations came from
+    (its majority); an assignment is right when the observation's true landmark owns the
+    landmark it went to.  So a landmark that collects the observations of two true ones counts
+    the minority as wrong, and a true landmark split into two estimated ones is not penalised
+    here (the landmark count and map errors show that).  ``owners[l]`` is the owner of
+    estimated landmark ``l``; ``split`` the number of true landmarks owning more than one.
+    Written by hand: no library of the field scores landmark association this way.
+    """
+
+    scored: int
+    right: int
+    owners: Mapping[int, int]
+    split: int
+
+    @property
+    def right_fraction(self) -> float | None:
+        return self.right / self.scored if self.scored else None
+
+
+def association_scores(pairs: Sequence[tuple[int, int]]) -> AssociationScores | None:
+    """Score ``(true id, landmark id)`` assignments (``None`` when there are none)."""
+    if not pairs:
+        return None
+    votes: dict[int, Counter[int]] = {}
+    for true_id, landmark_id in pairs:
+        votes.setdefault(landmark_id, Counter())[true_id] += 1
+    # the majority owner; ties go to the smaller true id so that the score is reproducible
+    owners = {lid: min(v.items(), key=lambda kv: (-kv[1], kv[0]))[0] for lid, v in votes.items()}
+    right = sum(1 for true_id, landmark_id in pairs if owners[landmark_id] == true_id)
+    owned = Counter(owners.values())
+    return AssociationScores(
+        scored=len(pairs),
+        right=right,
+        owners=owners,
+        split=sum(1 for n in owned.values() if n > 1),
     )

@@ -25,10 +25,12 @@ from scipy.stats import chi2
 from twinslam.compare.metrics import (
     CONFIDENCE,
     Alignment,
+    AssociationScores,
     Consistency,
     MapErrors,
     NisSeries,
     TrajectoryErrors,
+    association_scores,
     chi2_band,
     consistency,
     map_errors,
@@ -74,6 +76,7 @@ class EstimatorEvaluation:
     decisions: Mapping[str, int]
     online: TrajectoryErrors | None = None
     note: str | None = None
+    association: AssociationScores | None = None
 
     @property
     def error(self) -> str | None:
@@ -163,12 +166,18 @@ def _estimator_dict(e: EstimatorEvaluation) -> dict[str, Any]:
             "gate_m": m.gate_m if m else None,
         },
         "nees_mean": c.nees_mean if c else None,
+        "nees_median": c.nees_median if c else None,
         "nees_inside_95": c.nees_inside if c else None,
         "nees_count": c.nees_count if c else 0,
         "nis_mean": c.nis_mean if c else None,
         "nis_inside_95": c.nis_inside if c else None,
         "nis_count": c.nis_count if c and e.decisions else None,
         "decisions": dict(e.decisions),
+        "association": {
+            "scored": e.association.scored if e.association else 0,
+            "right_fraction": e.association.right_fraction if e.association else None,
+            "split_true_landmarks": e.association.split if e.association else None,
+        },
         "rejected_updates": len(e.run.rejected_updates) if e.run is not None else None,
         "heading_updates": len(e.run.headings) if e.run is not None else None,
         "runtime_s": e.run.runtime_s if e.run is not None else None,
@@ -239,6 +248,7 @@ def evaluate(
             decisions=decisions,
             online=online,
             note=note,
+            association=association_scores(er.associations),
         )
 
     def _parity(a: str, b: str) -> Parity | None:
@@ -525,12 +535,15 @@ METRIC_ROWS: tuple[tuple[str, str], ...] = (
     ("landmarks.spurious", "spurious landmarks"),
     ("landmarks.missed", "true landmarks missed"),
     ("nees_mean", "pose NEES mean (3 dof)"),
+    ("nees_median", "pose NEES median (3 dof)"),
     ("nees_inside_95", "pose NEES inside 95 % band [fraction]"),
     ("nis_mean", "NIS mean (2 dof)"),
     ("nis_inside_95", "NIS inside 95 % band [fraction]"),
     ("nis_count", "matched observations"),
     ("decisions.new", "landmarks created (NEW)"),
     ("decisions.rejected", "observations rejected"),
+    ("association.right_fraction", "assignments to the right landmark [fraction]"),
+    ("association.split_true_landmarks", "true landmarks mapped more than once"),
     ("rejected_updates", "updates refused by the back end"),
     ("runtime_s", "runtime [s]"),
 )

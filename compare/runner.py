@@ -55,6 +55,7 @@ from twinslam.frontend.noise import RangeBearingNoise, VelocityNoise, WheelNoise
 from twinslam.frontend.odometry import VelocityOdometry, WheelOdometry
 from twinslam.frontend.se2 import Pose2
 from twinslam.frontend.types import (
+    Decision,
     Estimate,
     FloatArray,
     LandmarkSample,
@@ -325,6 +326,10 @@ class EstimatorRun:
     rejected_updates: tuple[tuple[int, str], ...] = ()
     extra: Mapping[str, Any] = field(default_factory=dict)
     headings: tuple[ObservationOutcome, ...] = ()
+    #: ``(true id, landmark id)`` of every observation that carried a true id (simulator,
+    #: dataset barcodes) and was matched to or created a landmark: what association scoring
+    #: needs, whatever policy decided (the policies other than ``known`` ignore the ids)
+    associations: tuple[tuple[int, int], ...] = ()
 
     @property
     def ok(self) -> bool:
@@ -389,6 +394,15 @@ class _Slot:
         self.error_stamp_ns: int | None = None
         self.rejected: list[tuple[int, str]] = []
         self.last_record_ns: int | None = None
+        self.associations: list[tuple[int, int]] = []
+
+    def score(self, obs: Observations, report: UpdateReport) -> None:
+        """Keep ``(true id, landmark id)`` of the report's assignments (when ids are known)."""
+        if obs.ids is None:
+            return
+        for o in report.outcomes:
+            if o.decision is not Decision.REJECTED and o.landmark_id is not None:
+                self.associations.append((int(obs.ids[o.index]), int(o.landmark_id)))
 
     @property
     def alive(self) -> bool:
@@ -529,6 +543,7 @@ def run(
                 continue
             slot.runtime_s += time.perf_counter() - t0
             slot.reports.append(report)
+            slot.score(obs, report)
             if slot.name == "ekf":
                 ekf_report = report
             if slot.last_record_ns is None or obs.stamp_ns - slot.last_record_ns >= record_ns:
@@ -636,9 +651,13 @@ def run(
             error_stamp_ns=slot.error_stamp_ns,
             rejected_updates=tuple(slot.rejected),
             headings=tuple(slot.headings),
+            associations=tuple(slot.associations),
         )
     if batch and graph_slot is not None and hasattr(graph_slot.backend, "batch"):
-        estimators["graph_batch"] = _run_batch(graph_slot.backend)
+        smoothed = _run_batch(graph_slot.backend)  # smooths the graph's own associations
+        estimators["graph_batch"] = dataclasses.replace(
+            smoothed, associations=tuple(graph_slot.associations)
+        )
     if shared_association and "ekf" in estimators and not estimators["ekf"].ok:
         notes.append("the EKF failed: the graph used its own association after that")
 

@@ -16,6 +16,7 @@ from evo.tools import file_interface
 from twinslam.compare import report as report_module
 from twinslam.compare.metrics import (
     Alignment,
+    association_scores,
     chi2_band,
     consistency,
     map_errors,
@@ -514,3 +515,51 @@ def test_shared_association_hands_the_ekf_decisions_to_the_graph() -> None:
         ]
     assert graph.final is not None
     assert sorted(graph.final.landmark_ids.tolist()) == [0, 1]
+
+
+def test_association_scores_count_the_minority_of_a_landmark_as_wrong() -> None:
+    """Landmark 0 collects true 6 three times and true 7 once; landmark 1 true 7 twice;
+    landmark 2 true 6 once (so true 6 is mapped twice): 6 of 7 right, one true landmark split."""
+    pairs = [(6, 0), (6, 0), (7, 0), (6, 0), (7, 1), (7, 1), (6, 2)]
+    scores = association_scores(pairs)
+    assert scores is not None
+    assert scores.owners == {0: 6, 1: 7, 2: 6}
+    assert (scores.scored, scores.right, scores.split) == (7, 6, 1)
+    assert scores.right_fraction == pytest.approx(6 / 7)
+    assert association_scores([]) is None
+    # a tie goes to the smaller true id, whatever the order of arrival
+    assert association_scores([(9, 4), (8, 4)]).owners == {4: 8}  # type: ignore[union-attr]
+
+
+@pytest.mark.parametrize("policy", ["known", "mahalanobis"])
+def test_the_pass_scores_every_assignment_against_the_true_ids(policy: str) -> None:
+    """The fake sensor carries the true ids; with an unknown-association policy they are not
+    used to decide, only to score.  Two landmarks far apart: every assignment is right."""
+    from twinslam.frontend.association import AssociationConfig, make_policy
+
+    rec = synthetic_recording(duration_s=4.0)
+    p0 = np.eye(3) * 1e-6
+
+    def policy_object() -> object:
+        return make_policy(AssociationConfig(policy=policy))  # type: ignore[arg-type]
+
+    backends: list[Backend] = [
+        EkfSlam(EkfConfig(), initial_pose=rec.initial_pose, initial_cov=p0, policy=policy_object()),  # type: ignore[arg-type]
+        GraphSlam(
+            GraphConfig(), initial_pose=rec.initial_pose, initial_cov=p0, policy=policy_object()
+        ),  # type: ignore[arg-type]
+    ]
+    result = run(rec, FrontEnd(rec, sensor="fake"), backends, progress=False)
+    ev = evaluate(result)
+    for name in ("ekf", "graph", "graph_batch"):
+        assert len(result.estimators[name].associations) == 2 * 21, name
+        scores = ev.estimators[name].association
+        assert scores is not None
+        assert scores.right_fraction == 1.0
+        assert scores.split == 0
+        assert sorted(scores.owners.values()) == [0, 1]
+        e = ev.metrics()["estimators"][name]
+        assert e["association"]["right_fraction"] == 1.0
+        assert e["nees_median"] is not None
+    # the graph's smoother keeps the graph's own assignments
+    assert result.estimators["graph_batch"].associations == result.estimators["graph"].associations

@@ -247,6 +247,8 @@ def test_shipped_parameters_load_typed() -> None:
     options = _mrclam_backend_options()  # the EKF on this data is the first-estimates EKF
     assert options["ekf"].jacobians == "first_estimates"
     assert options["ekf"].iterations == 1
+    assert options["keyframes"].enabled  # ~67 Hz odometry composed to ~10 Hz predicts
+    assert options["keyframes"].max_interval_s == pytest.approx(0.1)
 
 
 def test_parameter_file_errors_name_the_field(tmp_path: Path) -> None:

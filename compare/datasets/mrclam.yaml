@@ -129,10 +129,19 @@ mrclam:
 # association ATE 0.189 m and median NEES 1.16 (FEJ) against 0.325 m / 5.80 (textbook EKF) and
 # 0.307 m / 5.11 (iterated EKF, 4 linearisations per frame); jcbb with the careful rules 0.183 m
 # against 0.233 m and 0.206 m.  FEJ linearises once (ekf.iterations stays 1), so it also costs
-# less than the iterated update.  The graph keeps its defaults (QR elimination, no robust kernel:
+# less than the iterated update.
+# keyframes: the ~67 Hz odometry steps are composed into one predict per 100 ms (or 5 cm / 0.05
+# rad) and at every camera frame: exact in the mean, first order in the covariance (the EKF
+# predict's own linearisation); the EKF then predicts ~10 000 times a run instead of ~60 000.
+# The graph keeps its defaults (QR elimination, no robust kernel:
 # the association gates see the outliers; Huber or Cauchy at 3 sigma changed nothing on robot 3).
 mrclam_backends:
   ros__parameters:
     ekf:
       jacobians: first_estimates
     graph: {}
+    keyframes:
+      enabled: true
+      max_distance_m: 0.05
+      max_rotation_rad: 0.05
+      max_interval_s: 0.1
