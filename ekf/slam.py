@@ -148,7 +148,13 @@ def _check_psd3(cov: FloatArray, what: str) -> FloatArray:
     scale = max(float(np.max(np.abs(c))), 1e-300)
     if np.max(np.abs(c - c.T)) > _SYMMETRY_RTOL * scale:
         raise EkfInputError(f"{what}: covariance is not symmetric {c.tolist()}")
-    low = float(np.linalg.eigvalsh(0.5 * (c + c.T))[0])
+    sym = 0.5 * (c + c.T)
+    try:  # fast path (every predict checks its step): PD once shifted by the tolerance
+        np.linalg.cholesky(sym + (1e-12 * scale) * np.eye(3))
+        return c
+    except np.linalg.LinAlgError:
+        pass
+    low = float(np.linalg.eigvalsh(sym)[0])
     if low < -1e-12 * scale:
         raise EkfInputError(
             f"{what}: covariance is not positive semi-definite (smallest eigenvalue {low:.3g})"

@@ -249,6 +249,8 @@ def test_shipped_parameters_load_typed() -> None:
     assert options["ekf"].iterations == 1
     assert options["keyframes"].enabled  # ~67 Hz odometry composed to ~10 Hz predicts
     assert options["keyframes"].max_interval_s == pytest.approx(0.1)
+    # JCBB bounded by its node count only: the figures must not depend on the machine's load
+    assert params.association.jcbb_max_time_s >= 1.0
 
 
 def test_parameter_file_errors_name_the_field(tmp_path: Path) -> None:

@@ -83,6 +83,10 @@ mrclam:
       match_gate_d2: 16.0
       new_gate_d2: 25.0
       jcbb_confidence: 0.999
+      # JCBB's search is bounded by its node count (jcbb_max_nodes, 20 000); the wall-clock
+      # bound is set out of reach so that a report's figures do not depend on how loaded the
+      # machine is (with the default 50 ms, a busy machine cut some searches short)
+      jcbb_max_time_s: 10.0
     # Unknown association's careful rules (TentativePolicy around mahalanobis / jcbb; not used
     # with known association), each judged on robot 3 only:
     # - ambiguity: a match is dropped when an unclaimed landmark within ambiguity_radius_m =
