@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from twinslam.compare import __version__
@@ -312,3 +313,12 @@ def test_mrclam_all_robots_write_one_report_each_and_a_summary(
     assert {(r["robot"], r["estimator"]) for r in rows} >= {(n, "ekf") for n in range(1, 6)}
     assert all(r["ate_rmse_m"] is not None and r["ate_rmse_m"] > 0 for r in rows)
     assert "| robot | estimator |" in out
+    # the known-association targets on every robot of Dataset 6 (measured: EKF ATE median
+    # 0.373 m, graph 0.136 m; EKF median NEES 0.70-5.39)
+    by = {(r["robot"], r["estimator"]): r for r in rows}
+    ekf = [by[(n, "ekf")] for n in range(1, 6)]
+    graph = [by[(n, "graph")] for n in range(1, 6)]
+    assert float(np.median([r["ate_rmse_m"] for r in ekf])) <= 0.5
+    assert float(np.median([r["ate_rmse_m"] for r in graph])) <= 0.25
+    assert all(0.5 <= r["nees_median"] <= 6.0 for r in ekf), [r["nees_median"] for r in ekf]
+    assert all(r["landmarks_estimated"] == 15 and r["right_percent"] == 100.0 for r in ekf)
