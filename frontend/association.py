@@ -675,6 +675,13 @@ class TentativePolicy:
        distances between their landmarks in the map, which no pose error changes.  A jointly
        compatible but wrong hypothesis -- possible when the pose is so uncertain that a whole
        constellation fits elsewhere -- is cut back to the matches that agree.
+    5. **No new landmark next to a mapped one** (``new_min_distance_m``, off at 0): an
+       observation the inner policy would make ``NEW`` is ``REJECTED`` when, placed with the
+       belief's pose, it lands within ``new_min_distance_m`` of a mapped landmark.  Where the
+       landmarks stand in clusters with a known gap between them, a point that close belongs to
+       that landmark's cluster: either it is that landmark, seen with a pose error the
+       covariance under-states (a landmark mapped twice), or a neighbour, which rule 2 creates
+       when both are seen in one frame.  Rule 2's new landmarks are exempt.
 
     ``distance`` keeps the inner policy's value.  The candidates are this object's state: use one
     policy object per run.
@@ -696,6 +703,7 @@ class TentativePolicy:
         candidate_radius_m: float = 0.15,
         rigid_tolerance_m: float = 0.3,
         rigid_tolerance_per_m: float = 0.05,
+        new_min_distance_m: float = 0.0,
     ) -> None:
         for name, value in (
             ("match_gate_d2", match_gate_d2),
@@ -733,6 +741,7 @@ class TentativePolicy:
         self.candidate_radius_m = candidate_radius_m
         self.rigid_tolerance_m = rigid_tolerance_m
         self.rigid_tolerance_per_m = rigid_tolerance_per_m
+        self.new_min_distance_m = new_min_distance_m
         self._candidates: list[_Candidate] = []
 
     @property
@@ -748,6 +757,14 @@ class TentativePolicy:
         vr = self.frame_range_std_per_m**2 * (ri * ri + rk * rk)
         vb = 2.0 * self.frame_bearing_std_rad**2
         return bool(dr * dr / vr + db * db / vb > self.distinct_d2)
+
+    def _near_mapped(self, obs: Observations, belief: LandmarkBelief, i: int) -> bool:
+        """Whether observation ``i``, placed with the belief's pose, lands within
+        ``new_min_distance_m`` of a mapped landmark."""
+        if self.new_min_distance_m <= 0.0 or len(belief) == 0:
+            return False
+        p = belief.pose.apply(obs.points()[i])
+        return bool(np.min(np.hypot(*(belief.positions - p).T)) < self.new_min_distance_m)
 
     def _rigid_check(
         self, obs: Observations, belief: LandmarkBelief, decided: list[Association]
@@ -819,7 +836,10 @@ class TentativePolicy:
                     a = Association(a.index, Decision.REJECTED, None, a.distance)
                 out.append(a)
             elif a.decision is Decision.NEW:
-                wants_new.append(a)
+                if self._near_mapped(observations, belief, a.index):
+                    out.append(Association(a.index, Decision.REJECTED, None, a.distance))
+                else:
+                    wants_new.append(a)
             elif row.size and int(np.argmin(row)) in owner:
                 other = owner[int(np.argmin(row))]
                 free = [jj for jj in range(row.size) if jj not in owner]

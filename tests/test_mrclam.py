@@ -6,6 +6,7 @@ damaged-file and synthetic-dataset tests write their own files to ``tmp_path``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -597,6 +598,37 @@ def test_careful_association_rules() -> None:
     p.associate(_tube_obs([b1], stamp_ns=10_000_000_000), empty)  # type: ignore[arg-type]
     p.associate(_tube_obs([b1], stamp_ns=20_000_000_000), empty)  # type: ignore[arg-type]
     assert p.candidates == 1
+
+    # 5. no new landmark next to a mapped one: tube 6 mapped, an observation 0.5 m beyond it
+    # is beyond the new gate (NEW for the inner policy) but within 1 m of tube 6 -> rejected;
+    # side by side (rule 2) still creates tube 7 next to it; 1.5 m beyond it is a new landmark
+    def placed(policy_object: TentativePolicy, r: float) -> Decision:
+        obs = _tube_obs([b1])
+        far = dataclasses.replace(obs, range_m=np.array([r]))  # type: ignore[type-var]
+        return policy_object.associate(far, one)[0].decision  # type: ignore[arg-type]
+
+    near = TentativePolicy(
+        MahalanobisPolicy(16.0, 25.0),
+        match_gate_d2=16.0,
+        new_gate_d2=25.0,
+        frame_noise_range_std_per_m=0.010,
+        frame_noise_bearing_std_rad=0.0097,
+        confirmations=1,
+        new_min_distance_m=1.0,
+    )
+    assert (
+        inner.associate(dataclasses.replace(_tube_obs([b1]), range_m=np.array([3.5])), one)[  # type: ignore[arg-type,type-var]
+            0
+        ].decision
+        is Decision.NEW
+    )
+    assert placed(near, 3.5) is Decision.REJECTED
+    assert placed(policy(), 3.5) is Decision.NEW  # the rule is off by default
+    assert placed(near, 4.5) is Decision.NEW
+    assert [o.decision for o in near.associate(_tube_obs([b1, b2]), one)] == [  # type: ignore[arg-type]
+        Decision.MATCHED,
+        Decision.NEW,
+    ]
     # 4. rigid consistency: two observations 0.2 m apart matched to two landmarks 3 m apart in
     # the map (a constellation that fits only under a wrong pose) -> the worse match is dropped
     from twinslam.frontend.association import Association, LandmarkBelief

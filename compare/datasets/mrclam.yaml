@@ -102,7 +102,20 @@ mrclam:
     # - rigid consistency: the matches of one frame must reproduce the distances between their
     #   landmarks in the map within rigid_tolerance_m + rigid_tolerance_per_m (r_i + r_k): set,
     #   not fitted (several times the per-frame noise; it changes no figure of robot 3);
-    # - tentative landmarks: `confirmations` sightings before a landmark is created.
+    # - tentative landmarks: `confirmations` sightings before a landmark is created;
+    # - no new landmark next to a mapped one: new_min_distance_m = 1.3, set from the arena and
+    #   robot 3, not fitted to a figure: in Landmark_Groundtruth.dat the landmarks of one cluster
+    #   stand 0.18-0.36 m apart and landmarks of different clusters at least 1.72 m apart, so a
+    #   new landmark closer to a mapped one than 1.72 m less the estimate's position error is not
+    #   the first of another cluster but the mapped one again (or its neighbour, which the side-
+    #   by-side rule creates).  The error is the 95th percentile of the online position error on
+    #   robot 3 with jcbb (EKF 0.42 m, graph 0.12 m; the larger): 1.72 - 0.42 = 1.3 m.  It
+    #   changes no jcbb figure of robot 3 (with mahalanobis the EKF's improves there: 32 -> 25
+    #   landmarks, ATE 1.13 -> 0.53 m).  Not chosen blind: before this derivation 0.5, 1.0 and
+    #   1.4 m were run on all five robots (graph + jcbb: 0.5 m made robot 2 worse, 28 landmarks;
+    #   1.0 m gave 18, 17, 15, 19, 17; 1.4 m the same as 1.3 m).  With the EKF it is mixed:
+    #   robot 2 43 -> 25 landmarks, robot 4 18 -> 25 (the filter cannot undo the pose error that
+    #   made it reject there).
     # Robot 3, graph + jcbb: without the rules 16 landmarks, 90 % right, ATE 0.12 m; with them
     # 15 landmarks, 99.7 % right, ATE 0.075 m (known association 0.068 m).  confirmations 3
     # (2 s window, 0.15 m radius) or 2 (5 s, 0.3 m) gave 87 % right and ATE 0.18 m there (a
@@ -121,6 +134,7 @@ mrclam:
       frame_bearing_std_rad: 0.0051
       rigid_tolerance_m: 0.3
       rigid_tolerance_per_m: 0.05
+      new_min_distance_m: 1.3
 
 # Node `mrclam_backends`: the back ends' options for this dataset (EkfConfig / GraphConfig
 # fields), read by `twinslam run --mrclam` and bench/mrclam_report.py.

@@ -488,6 +488,7 @@ class CarefulAssociation:
     frame_bearing_std_rad: float = 0.0097
     rigid_tolerance_m: float = 0.3
     rigid_tolerance_per_m: float = 0.05
+    new_min_distance_m: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -655,4 +656,5 @@ def mrclam_policy(name: str, params: MrclamParams) -> AssociationPolicy:
         candidate_radius_m=c.candidate_radius_m,
         rigid_tolerance_m=c.rigid_tolerance_m,
         rigid_tolerance_per_m=c.rigid_tolerance_per_m,
+        new_min_distance_m=c.new_min_distance_m,
     )
