@@ -381,6 +381,7 @@ def _write_robot_summary(evaluations: list[tuple[int | None, Evaluation]], where
             f"| {f(r['nees_median'], '.2f')} | {f(r['right_percent'], '.1f')} "
             f"| {f(r['runtime_s'], '.2f')} |"
         )
+    lines += ["", *_over_robots(rows)]
     table = "\n".join(lines) + "\n"
     print(table, end="")
     where.mkdir(parents=True, exist_ok=True)
@@ -389,6 +390,36 @@ def _write_robot_summary(evaluations: list[tuple[int | None, Evaluation]], where
         tmp.write_text(text, encoding="utf-8")
         tmp.replace(where / name)
     print(f"summary: {(where / 'summary.md').resolve()}")
+
+
+def _over_robots(rows: list[dict[str, Any]]) -> list[str]:
+    """The summary over robots per estimator (Markdown): the median and worst ATE, the range of
+    the landmark counts and of the median NEES, the median and worst share of right
+    assignments."""
+    from statistics import median
+
+    def finite(key: str, mine: list[dict[str, Any]]) -> list[float]:
+        return [float(r[key]) for r in mine if r[key] is not None]
+
+    def spread(values: list[float], spec: str) -> str:
+        return f"{format(min(values), spec)}-{format(max(values), spec)}" if values else "—"
+
+    out = [
+        "| estimator | robots | ATE RMSE [m] median / worst | landmarks | NEES median "
+        "| right % median / worst |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name in dict.fromkeys(r["estimator"] for r in rows):
+        mine = [r for r in rows if r["estimator"] == name and r["error"] is None]
+        if not mine:
+            continue
+        ate, right = finite("ate_rmse_m", mine), finite("right_percent", mine)
+        ate_s = f"{median(ate):.3f} / {max(ate):.3f}" if ate else "—"
+        right_s = f"{median(right):.1f} / {min(right):.1f}" if right else "—"
+        counts = spread(finite("landmarks_estimated", mine), ".0f")
+        nees = spread(finite("nees_median", mine), ".2f")
+        out.append(f"| {name} | {len(mine)} | {ate_s} | {counts} | {nees} | {right_s} |")
+    return out
 
 
 def cmd_demo(a: argparse.Namespace) -> int:

@@ -303,8 +303,19 @@ def test_mrclam_all_robots_write_one_report_each_and_a_summary(
     folder = data / "MRCLAM_Dataset6"
     if not folder.is_dir():
         pytest.skip(f"the MR.CLAM data is not at {folder}")
-    code, out, err = _run(["run", "--mrclam", str(folder), "--robot", "all", "--no-batch",
-                           "--out", str(tmp_path / "all")], capsys)
+    code, out, err = _run(
+        [
+            "run",
+            "--mrclam",
+            str(folder),
+            "--robot",
+            "all",
+            "--no-batch",
+            "--out",
+            str(tmp_path / "all"),
+        ],
+        capsys,
+    )
     assert code == 0, err
     assert sorted(p.name for p in (tmp_path / "all").iterdir() if p.is_dir()) == [
         f"robot{n}" for n in range(1, 6)
@@ -322,3 +333,36 @@ def test_mrclam_all_robots_write_one_report_each_and_a_summary(
     assert float(np.median([r["ate_rmse_m"] for r in graph])) <= 0.25
     assert all(0.5 <= r["nees_median"] <= 6.0 for r in ekf), [r["nees_median"] for r in ekf]
     assert all(r["landmarks_estimated"] == 15 and r["right_percent"] == 100.0 for r in ekf)
+
+
+def test_summary_over_robots_gives_medians_worst_and_ranges() -> None:
+    from twinslam.compare.cli import _over_robots
+
+    def row(
+        robot: int,
+        ate: float,
+        landmarks: int,
+        nees: float | None,
+        right: float | None,
+        error: str | None = None,
+    ) -> dict[str, object]:
+        return {
+            "robot": robot,
+            "estimator": "ekf",
+            "ate_rmse_m": ate,
+            "landmarks_estimated": landmarks,
+            "nees_median": nees,
+            "right_percent": right,
+            "error": error,
+        }
+
+    rows = [
+        row(1, 0.2, 15, 1.2, 100.0),
+        row(2, 0.5, 17, 4.8, 90.0),
+        row(3, 0.3, 16, 0.7, 95.0),
+        row(4, 9.9, 99, None, None, error="failed"),
+    ]
+    header, rule, line = _over_robots(rows)  # type: ignore[arg-type]
+    assert rule.startswith("|---|")
+    assert header.startswith("| estimator | robots |")
+    assert line == "| ekf | 3 | 0.300 / 0.500 | 15-17 | 0.70-4.80 | 95.0 / 90.0 |"
