@@ -17,23 +17,26 @@ Sections printed:
    Vicon at 10 Hz over the ground-truth span (velocity odometry from the first Vicon pose), and
    the residuals of the landmark measurements against ground truth (raw and after the camera
    model's range correction): median, MAD-based standard deviation, outlier fractions.
-3. ``backends``: per robot, EKF and graph SLAM with known association (barcodes, gated
-   against misreads) and with unknown association (barcodes removed; policies ``mahalanobis``
-   and ``jcbb``): ATE RMSE at 10 Hz (no alignment; the graph after its final batch LM),
-   landmark count, landmark RMSE after a rigid 2-D fit (Umeyama, no scale; each true landmark
-   paired with the estimated landmark most of its observations went to), EKF median pose NEES
-   on the 10 Hz grid, the fraction of associations that went to the landmark whose majority
-   owner is the observation's true landmark, and runtime as a multiple of real time (the
-   streaming loop -- odometry, association, back end -- over the truth span; trajectory
-   extraction, batch LM and metrics excluded).  Updates a back end refuses with a
-   TwinslamError (state unchanged) are skipped and counted ("failed").  The back ends' options
-   come from the ``mrclam_backends`` node of the parameter file (the iterated EKF update).
-   Unknown association goes through ``mrclam_policy``: the policy wrapped in the careful rules
-   of ``TentativePolicy`` (``careful`` in the parameter file).
+3. ``backends``: per robot, one pass of the comparison layer per association -- exactly what
+   ``twinslam run --mrclam DIR --robot N --association A`` runs (``compare.runner``, the
+   shipped parameter file's models, gates and ``mrclam_backends`` options: the first-estimates
+   EKF and the iSAM2 graph on the same front-end output) -- with known association (barcodes,
+   gated against misreads) and unknown association (``mahalanobis`` and ``jcbb`` wrapped in
+   the careful rules of ``TentativePolicy``; the barcodes only score the assignments).  Figures:
+   ATE RMSE at 10 Hz (no alignment; the graph after its final batch LM), landmark count,
+   landmark RMSE after a rigid 2-D fit (Umeyama, no scale; each true landmark paired with the
+   estimated landmark most of its observations went to), EKF median pose NEES on the 10 Hz
+   grid, the share of assignments to the landmark whose majority owner is the observation's
+   true landmark (``compare.metrics.association_scores``), and runtime as a multiple of real
+   time over the truth span (the pass's front end -- odometry, observations -- plus that back
+   end's predict/associate/update calls; the batch LM and metrics excluded).  Updates a back
+   end refuses with a TwinslamError (state unchanged) are skipped and counted ("failed").
+   ``--params`` applies to the fit and data sections; the back ends use the shipped file, as
+   the CLI does.
 4. ``README tables``: the per-robot table and the summary in Markdown, ready to paste.
 
-Runtime: about 4-5 minutes for all five robots and six runs each on two cores (the fit section
-adds ~20 s).
+Runtime: about 4 minutes for all five robots, six passes each (one back end and one association
+per pass), on two cores.
 
 Evaluation grid: every 100 ms over ``metadata["truth_span_ns"]``, skipping stamps that fall in a
 ground-truth gap longer than 0.5 s (robot 4 has two of ~2 s).  Ground truth and estimates are
@@ -48,6 +51,7 @@ import logging
 import math
 import sys
 import time
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -56,22 +60,20 @@ import numpy as np
 from evo.core import geometry
 from scipy.optimize import least_squares, minimize
 
-from twinslam.compare.runner import KeyframeConfig, Keyframer
-from twinslam.ekf.slam import EkfConfig, EkfSlam
-from twinslam.frontend.config import build, load_parameters
-from twinslam.frontend.errors import TwinslamError
+from twinslam.compare.cli import _mrclam_backend_options
+from twinslam.compare.config import RunConfig, SourceConfig
+from twinslam.compare.metrics import association_scores
+from twinslam.compare.runner import RunResult, load_recording, run_config
+from twinslam.frontend.association import AssociationConfig
 from twinslam.frontend.noise import RangeBearingNoise, VelocityNoise
 from twinslam.frontend.odometry import VelocityOdometry
-from twinslam.frontend.se2 import Pose2, wrap_angles
+from twinslam.frontend.se2 import wrap_angles
 from twinslam.frontend.sources.mrclam import (
     CameraModel,
     MrclamParams,
     correct_ranges,
-    default_params_path,
     load_mrclam_params,
-    mrclam_policy,
     mrclam_robots,
-    observations,
     prepare,
     read_mrclam,
 )
@@ -84,7 +86,6 @@ from twinslam.frontend.types import (
     TruthSample,
     VelocitySample,
 )
-from twinslam.graph.slam import GraphConfig, GraphSlam
 
 DEFAULT_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "mrclam"
 DEFAULT_DATA = DEFAULT_DATA / "MRCLAM_Dataset6"
@@ -459,108 +460,40 @@ def rigid_fit_rmse(est: FloatArray, ref: FloatArray) -> float:
     return float(np.sqrt(np.mean(np.sum((moved - ref) ** 2, axis=1))))
 
 
-def landmark_truth(estimate_ids: IntArray, votes: dict[int, dict[int, int]]) -> dict[int, int]:
-    """The true subject of each estimated landmark: the majority of the observations given it."""
-    out = {}
-    for lid in estimate_ids.tolist():
-        v = votes.get(int(lid), {})
-        if v:
-            out[int(lid)] = max(v.items(), key=lambda kv: kv[1])[0]
-    return out
+def pass_config(data: Path, robot: int, association: str, kind: str) -> RunConfig:
+    """The run configuration of ``twinslam run --mrclam DATA --robot N --association A`` with
+    the back end ``kind`` alone (the graph with its batch solution), so that its runtime is its
+    own: the back-end options of the shipped parameter file."""
+    return dataclasses.replace(
+        RunConfig(),
+        source=SourceConfig(mrclam=str(data), robot=robot),
+        sensor="fake",
+        association=dataclasses.replace(AssociationConfig(), policy=association),
+        backends=(kind,),  # type: ignore[arg-type]
+        batch=kind == "graph",
+        **_mrclam_backend_options(),
+    )
 
 
-def run_backend(
+def backend_result(
     kind: str,
     association: str,
+    result: RunResult,
     recording: Recording,
-    params: MrclamParams,
     truth: Truth,
-    span_ns: tuple[int, int] | None = None,
-    configs: dict[str, object] | None = None,
 ) -> BackendResult:
-    """Stream the prepared recording through one back end over the truth span (or ``span_ns``).
-
-    Odometry: every velocity sample is a predict; before each landmark batch the odometry is
-    advanced to its stamp (the command held) so that the update happens at the right pose.
-    Unknown association: the barcode ids are removed from the observations; the true ids are
-    kept aside to score the associations.
-    """
-    lo, hi = span_ns or recording.metadata["truth_span_ns"]
-    policy = mrclam_policy(association, params)
-    start_pose = Pose2(*truth.at(np.array([lo], dtype=np.int64))[0])
-    start_pose = recording.initial_pose if lo == recording.start_ns else start_pose
-    cov0 = params.initial.cov()
-    backend: EkfSlam | GraphSlam
-    cfg = configs or {}
-    if kind == "ekf":
-        backend = EkfSlam(
-            build(EkfConfig, cfg.get("ekf", {})),
-            initial_pose=start_pose, initial_cov=cov0, policy=policy,
-        )
-    else:
-        backend = GraphSlam(
-            build(GraphConfig, cfg.get("graph", {})),
-            initial_pose=start_pose, initial_cov=cov0, policy=policy,
-        )
-    odom = VelocityOdometry(params.motion, start_pose)
-    # odometry steps composed as `mrclam_backends.keyframes` says (one predict per ~100 ms)
-    keyframer = Keyframer(build(KeyframeConfig, cfg.get("keyframes", {})))
-    votes: dict[int, dict[int, int]] = {}
-    decisions: list[tuple[int, int | None]] = []  # (true id, assigned landmark id)
-    matched = rejected = failures = 0
-    last_cmd: VelocitySample | None = None
-    t0 = time.perf_counter()
-    for s in recording.samples:
-        if s.stamp_ns > hi:
-            break
-        if s.stamp_ns < lo:
-            if isinstance(s, VelocitySample):
-                last_cmd = s
-            continue
-        if isinstance(s, VelocitySample):
-            if last_cmd is not None:  # the command in force at the start of the span
-                odom.step(VelocitySample(lo, last_cmd.v_m_s, last_cmd.w_rad_s))
-                last_cmd = None
-            step = odom.step(s)
-            composed = keyframer.add(step) if step is not None else None
-            if composed is not None:
-                backend.predict(composed)
-        elif isinstance(s, LandmarkSample):
-            step = odom.advance(s.stamp_ns)
-            if step is not None:
-                keyframer.add(step)
-            composed = keyframer.flush()
-            if composed is not None:
-                backend.predict(composed)
-            obs = observations(s, params)
-            true_ids = obs.ids
-            if association != "known":
-                obs = dataclasses.replace(obs, ids=None)
-            try:
-                report = backend.update(obs)
-            except TwinslamError as exc:  # the back end left its state as it was
-                failures += 1
-                log.warning("%s at %d ns: %s", kind, s.stamp_ns, exc)
-                continue
-            for o in report.outcomes:
-                if o.decision is Decision.REJECTED:
-                    rejected += 1
-                    continue
-                matched += o.decision is Decision.MATCHED
-                if true_ids is not None and o.landmark_id is not None:
-                    tid = int(true_ids[o.index])
-                    v = votes.setdefault(o.landmark_id, {})
-                    v[tid] = v.get(tid, 0) + 1
-                    decisions.append((tid, o.landmark_id))
-    elapsed = time.perf_counter() - t0
-
-    traj = backend.trajectory()
-    est = backend.estimate()
-    if isinstance(backend, GraphSlam):
-        batch = backend.batch()
-        traj, est = batch.trajectory, batch.estimate
+    """The figures of one back end of a pass (the graph's trajectory and map: its batch LM)."""
+    run_ = result.estimators[kind]
+    if run_.error is not None:
+        raise RuntimeError(f"{kind} failed on {recording.name}: {run_.error}")
+    smoothed = result.estimators.get("graph_batch") if kind == "graph" else None
+    traj = (smoothed or run_).trajectory
+    est = (smoothed or run_).final
+    assert est is not None
+    lo, hi = recording.metadata["truth_span_ns"]
     stamps = np.array([p.stamp_ns for p in traj], dtype=np.int64)
     xyt = np.array([p.pose.as_array() for p in traj])
+    xyt[:, 2] = np.unwrap(xyt[:, 2])
     grid = truth.grid(lo, hi)
     ate = position_rmse(truth, stamps, xyt, grid)
 
@@ -573,23 +506,27 @@ def run_backend(
         covs = np.array([traj[i].cov for i in pick])
         nees = float(np.median(np.einsum("ni,nij,nj->n", err, np.linalg.inv(covs), err)))
 
-    assert recording.true_landmarks is not None
-    lm = recording.true_landmarks
-    owner = landmark_truth(est.landmark_ids, votes)
-    correct = [tid == owner.get(lid) for tid, lid in decisions]
+    scores = association_scores(run_.associations)
+    owners = dict(scores.owners) if scores is not None else {}
+    votes = Counter(run_.associations)  # (true id, landmark id) -> observations
     # one estimated landmark per true subject (the one with most votes) for the map error
     best: dict[int, tuple[int, int]] = {}
     for k, lid in enumerate(est.landmark_ids.tolist()):
-        tid = owner.get(int(lid))
+        tid = owners.get(int(lid))
         if tid is None:
             continue
-        n = votes[int(lid)][tid]
+        n = votes[(tid, int(lid))]
         if tid not in best or n > best[tid][1]:
             best[tid] = (k, n)
-    pairs = sorted(best.items())
+    assert recording.true_landmarks is not None
+    lm = recording.true_landmarks
     where = {int(i): k for k, i in enumerate(lm.ids)}
+    pairs = sorted(best.items())
     est_pts = np.array([est.landmarks[k] for _, (k, _) in pairs]).reshape(-1, 2)
     ref_pts = np.array([lm.positions[where[tid]] for tid, _ in pairs]).reshape(-1, 2)
+    outcomes = [o for r in run_.reports for o in r.outcomes]
+    # one robot's run: the shared front end (odometry, observations) plus this back end
+    elapsed = result.frontend_s + run_.runtime_s
     duration_s = (hi - lo) / 1e9
     return BackendResult(
         backend=kind,
@@ -598,11 +535,11 @@ def run_backend(
         landmarks=len(est.landmark_ids),
         landmark_rmse_m=rigid_fit_rmse(est_pts, ref_pts),
         median_nees=nees,
-        correct_fraction=float(np.mean(correct)) if correct else math.nan,
+        correct_fraction=scores.right_fraction or math.nan if scores is not None else math.nan,
         real_time_factor=duration_s / elapsed if elapsed > 0 else math.inf,
-        rejected=rejected,
-        matched=matched,
-        failed_updates=failures,
+        rejected=sum(o.decision is Decision.REJECTED for o in outcomes),
+        matched=sum(o.decision is Decision.MATCHED for o in outcomes),
+        failed_updates=len(run_.rejected_updates),
     )
 
 
@@ -729,20 +666,6 @@ RUNS: tuple[tuple[str, str], ...] = (
 )
 
 
-#: The node of the parameter file with the back ends' options for this dataset.
-BACKENDS_NODE = "mrclam_backends"
-
-
-def backend_configs(path: Path | None) -> dict[str, object]:
-    """``{"ekf": {...}, "graph": {...}}`` from the ``mrclam_backends`` node (empty if absent)."""
-    p = default_params_path() if path is None else path
-    try:
-        values = load_parameters(p, BACKENDS_NODE)
-    except TwinslamError:
-        return {}
-    return {k: dict(v) for k, v in values.items() if k in ("ekf", "graph", "keyframes")}
-
-
 def markdown_tables(results: Sequence[tuple[int, BackendResult]]) -> str:
     """The per-robot and summary tables in Markdown, ready for the README."""
     lines = [
@@ -781,26 +704,24 @@ def markdown_tables(results: Sequence[tuple[int, BackendResult]]) -> str:
     return "\n".join(lines)
 
 
-def section_backends(
-    data: Path,
-    robots: Sequence[int],
-    params: MrclamParams,
-    runs: Sequence[tuple[str, str]],
-    configs: dict[str, object] | None = None,
-) -> None:
+def section_backends(data: Path, robots: Sequence[int], runs: Sequence[tuple[str, str]]) -> None:
     print("== back ends: ATE RMSE at 10 Hz over the truth span, no alignment; landmark RMSE")
     print("   after a rigid 2-D fit; 'right' = associations to the true landmark (majority owner)")
     results: list[tuple[int, BackendResult]] = []
     for n in robots:
-        rec = prepare(read_mrclam(data, n), params)
-        truth = Truth.of(rec)
+        rec: Recording | None = None
         for kind, association in runs:
-            res = run_backend(kind, association, rec, params, truth, configs=configs)
+            config = pass_config(data, n, association, kind)
+            rec = rec or load_recording(config)
+            truth = Truth.of(rec)
+            result = run_config(config, recording=rec, progress=False)
+            res = backend_result(kind, association, result, rec, truth)
             results.append((n, res))
             print(
                 f"   robot {n} {kind:5s} {association:11s} ATE {res.ate_m:.3f} m  "
                 f"landmarks {res.landmarks}  map {res.landmark_rmse_m:.3f} m  "
-                f"NEES {_fmt(res.median_nees, 2)}  right {_fmt(100 * res.correct_fraction, 1)} %  "
+                f"NEES {_fmt(res.median_nees, 2)}  "
+                f"right {_fmt(100 * res.correct_fraction, 1)} %  "
                 f"x{res.real_time_factor:.0f} real time  failed updates {res.failed_updates}",
                 flush=True,
             )
@@ -850,7 +771,7 @@ def section_backends(
     )
     print()
     print("== README tables (Markdown)")
-    print(f"back-end options: {configs or {}}")
+    print(f"back-end options: {_mrclam_backend_options()}")
     print()
     print(markdown_tables(results))
 
@@ -879,8 +800,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not args.no_backends:
         print()
         runs = RUNS if args.runs is None else [tuple(r.split(":")) for r in args.runs]
-        configs = backend_configs(args.params)
-        section_backends(args.data, robots, params, runs, configs)  # type: ignore[arg-type]
+        section_backends(args.data, robots, runs)  # type: ignore[arg-type]
     return 0
 
 
