@@ -6,6 +6,9 @@
 # applied as is to robots 1, 2, 4 and 5.  `python bench/mrclam_report.py` re-derives the fit
 # (section "fit") and prints it next to these values; the rounding is to two significant digits.
 #
+# The robot-3 figures quoted in the comments below are those measured when each choice was made
+# (with the report script of that time); the current figures of every robot are in the README.
+#
 # Node `mrclam`: the front-end models, loaded by
 # twinslam.frontend.sources.mrclam.load_mrclam_params().
 mrclam:
