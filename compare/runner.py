@@ -693,8 +693,8 @@ def _run_batch(graph: Any) -> EstimatorRun:
     elapsed = time.perf_counter() - t0
     extra = {
         k: getattr(result, k)
-        for k in ("iterations", "initial_error", "final_error")
-        if hasattr(result, k)
+        for k in ("iterations", "initial_error", "final_error", "range_scale", "range_scale_std")
+        if getattr(result, k, None) is not None
     }
     return EstimatorRun(
         name="graph_batch",

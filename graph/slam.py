@@ -71,6 +71,7 @@ from twinslam.frontend.types import (
     TrajectoryPoint,
     UpdateReport,
 )
+from twinslam.graph.calibration import SCALE_KEY, with_range_scale
 from twinslam.graph.errors import GraphInputError, GraphSolveError
 from twinslam.graph.keyframes import KeyframePolicy, PendingOdometry
 from twinslam.graph.noise import (
@@ -117,6 +118,9 @@ class GraphConfig:
       odometry interval of (nearly) zero length floors a factor's covariance at
       ``increment_cov_floor``, and Cholesky then reports an indeterminant system where QR does
       not: on MR.CLAM robot 3 Cholesky refused 84 updates, QR none.
+    - ``batch_range_scale_std``: above 0, the batch smoother also estimates one range scale
+      ``s`` of the whole run (every range is ``(1 + s)`` times the true one; zero-mean prior of
+      this standard deviation; :mod:`twinslam.graph.calibration`).  iSAM2 is unchanged.
     """
 
     keyframe_distance_m: float = 0.2
@@ -132,6 +136,7 @@ class GraphConfig:
     batch_relative_error_tol: float = 1e-10
     batch_absolute_error_tol: float = 1e-12
     factorization: Literal["qr", "cholesky"] = "qr"
+    batch_range_scale_std: float = 0.0
 
     def __post_init__(self) -> None:
         positive = {
@@ -158,6 +163,11 @@ class GraphConfig:
         ):
             if not (math.isfinite(value) and value >= 0):
                 raise ConfigError(f"GraphConfig.{name} must be a number >= 0, got {value!r}")
+        scale_std = self.batch_range_scale_std
+        if not (math.isfinite(scale_std) and scale_std >= 0):
+            raise ConfigError(
+                f"GraphConfig.batch_range_scale_std must be a number >= 0, got {scale_std!r}"
+            )
         if self.robust_kernel not in ("none", "huber", "cauchy"):
             raise ConfigError(
                 f"GraphConfig.robust_kernel must be none, huber or cauchy, "
@@ -172,7 +182,9 @@ class BatchResult:
     ``trajectory`` holds every keyframe (and the current pose if odometry arrived after the
     last keyframe) with world-frame marginal covariances; ``estimate`` the final pose and map;
     ``initial_error`` / ``final_error`` are the graph's nonlinear error ``0.5 sum |r_i|^2``
-    (whitened) at the warm start and at the solution.
+    (whitened) at the warm start and at the solution.  ``range_scale`` / ``range_scale_std``:
+    the estimated range scale ``s`` and its marginal standard deviation when
+    ``GraphConfig.batch_range_scale_std`` turned the calibration on (else ``None``).
     """
 
     trajectory: list[TrajectoryPoint]
@@ -180,6 +192,8 @@ class BatchResult:
     iterations: int
     initial_error: float
     final_error: float
+    range_scale: float | None = None
+    range_scale_std: float | None = None
 
 
 class GraphSlam:
@@ -433,15 +447,23 @@ class GraphSlam:
         The iSAM2 state is not changed.  Marginals come from ``gtsam.Marginals`` at the solution.
         """
         initial = self._isam.calculateEstimate()
+        graph = self._graph
+        calibrate = self.config.batch_range_scale_std > 0
+        if calibrate:
+            graph, initial = with_range_scale(graph, initial, self.config.batch_range_scale_std)
         params = self._lm_params()
         params.setRelativeErrorTol(self.config.batch_relative_error_tol)
         params.setAbsoluteErrorTol(self.config.batch_absolute_error_tol)
         try:
-            optimizer = gtsam.LevenbergMarquardtOptimizer(self._graph, initial, params)
+            optimizer = gtsam.LevenbergMarquardtOptimizer(graph, initial, params)
             result = optimizer.optimize()
-            marginals = gtsam.Marginals(self._graph, result)
+            marginals = gtsam.Marginals(graph, result)
         except RuntimeError as exc:
             raise GraphSolveError(f"batch solve failed: {self._describe(exc)}") from exc
+        scale = scale_std = None
+        if calibrate:
+            scale = float(result.atVector(SCALE_KEY)[0])
+            scale_std = math.sqrt(float(marginals.marginalCovariance(SCALE_KEY)[0, 0]))
         last = len(self._stamps) - 1
         latest = from_gtsam(result.atPose2(X(last)))
         cov_last = np.asarray(marginals.marginalCovariance(X(last)))
@@ -456,8 +478,10 @@ class GraphSlam:
             traj,
             est,
             int(optimizer.iterations()),
-            float(self._graph.error(initial)),
-            float(self._graph.error(result)),
+            float(graph.error(initial)),
+            float(graph.error(result)),
+            scale,
+            scale_std,
         )
 
     def belief(self, observations: Observations | None = None) -> LandmarkBelief:

@@ -154,13 +154,22 @@ mrclam:
 # keyframes: the ~67 Hz odometry steps are composed into one predict per 100 ms (or 5 cm / 0.05
 # rad) and at every camera frame: exact in the mean, first order in the covariance (the EKF
 # predict's own linearisation); the EKF then predicts ~10 000 times a run instead of ~60 000.
-# The graph keeps its defaults (QR elimination, no robust kernel:
+# graph.batch_range_scale_std: the batch smoother estimates one range scale per run (every range
+# (1 + s) times the true one, prior s ~ N(0, 0.05^2); graph/calibration.py).  The camera-bias
+# model above was fitted on robot 3's camera and cannot know another camera's scale; on robot 3
+# the smoother finds s = -0.3 % (its map 0.024 -> 0.031 m after the rigid fit, ATE 0.068 ->
+# 0.066 m).  Turned on after robot 2's map kept a 0.106 m error with known association: there it
+# finds s = +3.3 % and the map error drops to 0.024 m.  The prior's 5 % is the spread one
+# expects of a camera ranging from apparent size, not a fitted figure.  iSAM2 (the online
+# graph) and the EKF are unchanged.
+# Otherwise the graph keeps its defaults (QR elimination, no robust kernel:
 # the association gates see the outliers; Huber or Cauchy at 3 sigma changed nothing on robot 3).
 mrclam_backends:
   ros__parameters:
     ekf:
       jacobians: first_estimates
-    graph: {}
+    graph:
+      batch_range_scale_std: 0.05
     keyframes:
       enabled: true
       max_distance_m: 0.05
