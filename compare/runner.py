@@ -28,6 +28,7 @@ differences from association differences.
 from __future__ import annotations
 
 import dataclasses
+import gc
 import logging
 import math
 import os
@@ -176,9 +177,35 @@ class KeyframeConfig:
 
 def compose_steps(a: OdometryStep, b: OdometryStep) -> OdometryStep:
     """The step ``a`` then ``b``: ``delta = delta_a @ delta_b``,
-    ``Sigma = F Sigma_a F^T + G Sigma_b G^T`` (:func:`compose_jacobians` at ``theta_a``)."""
-    f, g = compose_jacobians(a.delta.theta, b.delta)
-    cov = f @ a.cov @ f.T + g @ b.cov @ g.T
+    ``Sigma = F Sigma_a F^T + G Sigma_b G^T`` (:func:`compose_jacobians` at ``theta_a``).
+
+    Written out in scalars (``F`` is the identity plus its heading column ``u``, ``G`` a
+    rotation of the translation block): the keyframer composes every odometry sample (~67 Hz on
+    MR.CLAM), where nine small numpy products cost more than the arithmetic.  A test pins it to
+    the matrix form.
+    """
+    c, s = math.cos(a.delta.theta), math.sin(a.delta.theta)
+    bx, by = b.delta.x, b.delta.y
+    u0, u1 = -s * bx - c * by, c * bx - s * by
+    (a00, a01, a02), (_, a11, a12), (_, _, a22) = a.cov.tolist()
+    # F A F^T with F = I + u e_3^T (u = (u0, u1, 0))
+    f00 = a00 + 2.0 * u0 * a02 + u0 * u0 * a22
+    f01 = a01 + u0 * a12 + u1 * a02 + u0 * u1 * a22
+    f11 = a11 + 2.0 * u1 * a12 + u1 * u1 * a22
+    f02, f12 = a02 + u0 * a22, a12 + u1 * a22
+    (b00, b01, b02), (_, b11, b12), (_, _, b22) = b.cov.tolist()
+    # G B G^T with G = blkdiag(R(theta_a), 1)
+    g00 = c * c * b00 - 2.0 * c * s * b01 + s * s * b11
+    g01 = c * s * (b00 - b11) + (c * c - s * s) * b01
+    g11 = s * s * b00 + 2.0 * c * s * b01 + c * c * b11
+    g02, g12 = c * b02 - s * b12, s * b02 + c * b12
+    cov = np.array(
+        [
+            [f00 + g00, f01 + g01, f02 + g02],
+            [f01 + g01, f11 + g11, f12 + g12],
+            [f02 + g02, f12 + g12, a22 + b22],
+        ]
+    )
     return OdometryStep(b.stamp_ns, a.prev_stamp_ns, a.delta @ b.delta, cov, b.odom_pose)
 
 
@@ -575,6 +602,10 @@ def run(
             slot.runtime_s += time.perf_counter() - t0
 
     bar = _Progress(_want_progress(progress), len(samples), f"twinslam {recording.name}")
+    # The recording's samples (hundreds of thousands of objects on a 15-minute run) live through
+    # the whole pass; without this the garbage collector re-scans them again and again (on
+    # MR.CLAM the EKF's pass took up to 1.7x as long).  Unfrozen when the pass ends.
+    gc.freeze()
     try:
         for i, sample in enumerate(samples):
             if should_stop is not None and should_stop():
@@ -621,6 +652,7 @@ def run(
         log.warning("interrupted%s: reporting what was estimated so far", at)
     finally:
         bar.close()
+        gc.unfreeze()
 
     if steps == 0:
         notes.append("the recording holds no odometry: nothing was estimated")

@@ -563,3 +563,22 @@ def test_the_pass_scores_every_assignment_against_the_true_ids(policy: str) -> N
         assert e["nees_median"] is not None
     # the graph's smoother keeps the graph's own assignments
     assert result.estimators["graph_batch"].associations == result.estimators["graph"].associations
+
+
+def test_composed_step_covariance_is_the_jacobian_sandwich() -> None:
+    """The scalar write-out of :func:`compose_steps` equals ``F A F^T + G B G^T``."""
+    from twinslam.compare.runner import compose_jacobians, compose_steps
+
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        ma, mb = rng.normal(size=(3, 3)), rng.normal(size=(3, 3))
+        cov_a, cov_b = ma @ ma.T * 1e-3, mb @ mb.T * 1e-3
+        da = Pose2(*rng.normal(size=3))
+        db = Pose2(*rng.normal(size=3))
+        a = OdometryStep(10, 0, da, cov_a, da)
+        b = OdometryStep(20, 10, db, cov_b, da @ db)
+        f, g = compose_jacobians(da.theta, db)
+        out = compose_steps(a, b)
+        np.testing.assert_allclose(out.cov, f @ cov_a @ f.T + g @ cov_b @ g.T, atol=1e-15)
+        assert out.delta == da @ db
+        assert (out.prev_stamp_ns, out.stamp_ns) == (0, 20)
