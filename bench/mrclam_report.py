@@ -35,7 +35,7 @@ Sections printed:
    the CLI does.
 4. ``README tables``: the per-robot table and the summary in Markdown, ready to paste.
 
-Runtime: about 6 minutes for all five robots, six passes each (one back end and one association
+Runtime: about 5 minutes for all five robots, six passes each (one back end and one association
 per pass), on two cores.
 
 Evaluation grid: every 100 ms over ``metadata["truth_span_ns"]``, skipping stamps that fall in a
