@@ -60,8 +60,7 @@ import numpy as np
 from evo.core import geometry
 from scipy.optimize import least_squares, minimize
 
-from twinslam.compare.cli import _mrclam_backend_options
-from twinslam.compare.config import RunConfig, SourceConfig
+from twinslam.compare.config import RunConfig, SourceConfig, mrclam_backend_options
 from twinslam.compare.metrics import association_scores
 from twinslam.compare.runner import RunResult, load_recording, run_config
 from twinslam.frontend.association import AssociationConfig
@@ -471,7 +470,7 @@ def pass_config(data: Path, robot: int, association: str, kind: str) -> RunConfi
         association=dataclasses.replace(AssociationConfig(), policy=association),
         backends=(kind,),  # type: ignore[arg-type]
         batch=kind == "graph",
-        **_mrclam_backend_options(),
+        **mrclam_backend_options(),
     )
 
 
@@ -535,7 +534,7 @@ def backend_result(
         landmarks=len(est.landmark_ids),
         landmark_rmse_m=rigid_fit_rmse(est_pts, ref_pts),
         median_nees=nees,
-        correct_fraction=scores.right_fraction or math.nan if scores is not None else math.nan,
+        correct_fraction=math.nan if scores is None else float(scores.right_fraction or 0.0),
         real_time_factor=duration_s / elapsed if elapsed > 0 else math.inf,
         rejected=sum(o.decision is Decision.REJECTED for o in outcomes),
         matched=sum(o.decision is Decision.MATCHED for o in outcomes),
@@ -771,7 +770,7 @@ def section_backends(data: Path, robots: Sequence[int], runs: Sequence[tuple[str
     )
     print()
     print("== README tables (Markdown)")
-    print(f"back-end options: {_mrclam_backend_options()}")
+    print(f"back-end options: {mrclam_backend_options()}")
     print()
     print(markdown_tables(results))
 

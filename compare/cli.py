@@ -207,7 +207,9 @@ def _config_for(a: argparse.Namespace, robot: int | None) -> RunConfig:
     elif a.mrclam is not None and a.config is None:
         changes["association"] = replace(base.association, policy="known")  # the barcodes
     if a.mrclam is not None and a.config is None:
-        changes.update(_mrclam_backend_options())
+        from twinslam.compare.config import mrclam_backend_options
+
+        changes.update(mrclam_backend_options())
     if a.seed is not None:
         changes["seed"] = a.seed
     if a.shared_association:
@@ -318,25 +320,6 @@ def cmd_run(a: argparse.Namespace) -> int:
         where = a.out if a.out is not None else Path("results") / f"{a.mrclam.name}-all"
         _write_robot_summary(evaluations, where)
     return 0
-
-
-def _mrclam_backend_options() -> dict[str, Any]:
-    """The back ends' options chosen for MR.CLAM (node ``mrclam_backends`` of the shipped
-    ``datasets/mrclam.yaml``): the same for every robot, saved in each run's config.yaml."""
-    from importlib.resources import as_file, files
-
-    from twinslam.compare.runner import KeyframeConfig
-    from twinslam.ekf.slam import EkfConfig
-    from twinslam.frontend.config import build, load_parameters
-    from twinslam.graph.slam import GraphConfig
-
-    with as_file(files("twinslam.compare") / "datasets" / "mrclam.yaml") as path:
-        node = load_parameters(path, "mrclam_backends")
-    return {
-        "ekf": build(EkfConfig, node.get("ekf"), "mrclam_backends.ekf"),
-        "graph": build(GraphConfig, node.get("graph"), "mrclam_backends.graph"),
-        "keyframes": build(KeyframeConfig, node.get("keyframes"), "mrclam_backends.keyframes"),
-    }
 
 
 def _write_robot_summary(evaluations: list[tuple[int | None, Evaluation]], where: Path) -> None:

@@ -191,3 +191,18 @@ def config_to_dict(config: RunConfig) -> dict[str, Any]:
 def config_to_yaml(config: RunConfig) -> str:
     """The effective configuration as ROS 2 parameter YAML; :func:`load_config` inverts it."""
     return dump_parameters(NODE, config_to_dict(config))
+
+
+def mrclam_backend_options() -> dict[str, Any]:
+    """The :class:`RunConfig` fields chosen for MR.CLAM (node ``mrclam_backends`` of the shipped
+    ``datasets/mrclam.yaml``): ``ekf``, ``graph`` and ``keyframes``, the same for every robot.
+    ``twinslam run --mrclam`` and ``bench/mrclam_report.py`` both take them from here."""
+    from importlib.resources import as_file, files
+
+    with as_file(files("twinslam.compare") / "datasets" / "mrclam.yaml") as path:
+        node = load_parameters(path, "mrclam_backends")
+    return {
+        "ekf": build(EkfConfig, node.get("ekf"), "mrclam_backends.ekf"),
+        "graph": build(GraphConfig, node.get("graph"), "mrclam_backends.graph"),
+        "keyframes": build(KeyframeConfig, node.get("keyframes"), "mrclam_backends.keyframes"),
+    }

@@ -384,14 +384,10 @@ class MahalanobisPolicy:
 
 
 @lru_cache(maxsize=64)
-def _joint_gates_cached(confidence: float, levels: int) -> tuple[float, ...]:
-    return tuple(float(g) for g in chi2.ppf(confidence, 2 * np.arange(1, levels + 1)))
-
-
 def _joint_gates(confidence: float, levels: int) -> tuple[float, ...]:
     """The chi-square gates of hypotheses with 1..``levels`` pairings (2 dof each), cached:
     ``chi2.ppf`` costs more than a small frame's whole search."""
-    return _joint_gates_cached(float(confidence), int(levels))
+    return tuple(float(g) for g in chi2.ppf(confidence, 2 * np.arange(1, levels + 1)))
 
 
 class JcbbPolicy:
@@ -741,6 +737,10 @@ class TentativePolicy:
         self.candidate_radius_m = candidate_radius_m
         self.rigid_tolerance_m = rigid_tolerance_m
         self.rigid_tolerance_per_m = rigid_tolerance_per_m
+        if not (math.isfinite(new_min_distance_m) and new_min_distance_m >= 0):
+            raise ConfigError(
+                f"TentativePolicy.new_min_distance_m must be >= 0, got {new_min_distance_m!r}"
+            )
         self.new_min_distance_m = new_min_distance_m
         self._candidates: list[_Candidate] = []
 

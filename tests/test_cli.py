@@ -296,13 +296,11 @@ def test_sqlite3_bag_round_trip_gives_the_in_memory_metrics(
 
 
 @pytest.mark.slow
+@pytest.mark.skipif(not MRCLAM.is_dir(), reason=f"MR.CLAM data absent ({MRCLAM})")
 def test_mrclam_all_robots_write_one_report_each_and_a_summary(
     capsys: pytest.CaptureFixture[str], tmp_path: Path
 ) -> None:
-    data = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "mrclam"
-    folder = data / "MRCLAM_Dataset6"
-    if not folder.is_dir():
-        pytest.skip(f"the MR.CLAM data is not at {folder}")
+    folder = MRCLAM
     code, out, err = _run(
         [
             "run",

@@ -243,9 +243,9 @@ def test_shipped_parameters_load_typed() -> None:
     assert params.odometry_latency_s == pytest.approx(0.19)
     assert params.motion.a3 > 0
     assert params.initial.cov().shape == (3, 3)
-    from twinslam.compare.cli import _mrclam_backend_options
+    from twinslam.compare.config import mrclam_backend_options
 
-    options = _mrclam_backend_options()  # the EKF on this data is the first-estimates EKF
+    options = mrclam_backend_options()  # the EKF on this data is the first-estimates EKF
     assert options["ekf"].jacobians == "first_estimates"
     assert options["ekf"].iterations == 1
     assert options["keyframes"].enabled  # ~67 Hz odometry composed to ~10 Hz predicts
@@ -320,7 +320,7 @@ def _run_slice(kind: str, robot: int, association: str = "known") -> tuple[float
     With an ``association`` other than ``known`` the barcodes are removed before the update."""
     import dataclasses
 
-    from twinslam.compare.cli import _mrclam_backend_options
+    from twinslam.compare.config import mrclam_backend_options
     from twinslam.ekf.slam import EkfSlam
     from twinslam.frontend.odometry import VelocityOdometry
     from twinslam.frontend.sources.mrclam import mrclam_policy, observations
@@ -339,7 +339,7 @@ def _run_slice(kind: str, robot: int, association: str = "known") -> tuple[float
     start = truth[k0].pose
     policy = mrclam_policy(association, params)
     cov0 = params.initial.cov()
-    options = _mrclam_backend_options()  # what `twinslam run --mrclam` uses
+    options = mrclam_backend_options()  # what `twinslam run --mrclam` uses
     backend: EkfSlam | GraphSlam = (
         EkfSlam(options["ekf"], initial_pose=start, initial_cov=cov0, policy=policy)
         if kind == "ekf"
@@ -654,6 +654,15 @@ def test_careful_association_rules() -> None:
     assert policy()._rigid_check(_tube_obs([b1, b2]), near, decided) == decided  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match="confirmations"):
         policy(confirmations=0)
+    with pytest.raises(ConfigError, match="new_min_distance_m"):
+        TentativePolicy(
+            MahalanobisPolicy(16.0, 25.0),
+            match_gate_d2=16.0,
+            new_gate_d2=25.0,
+            frame_noise_range_std_per_m=0.010,
+            frame_noise_bearing_std_rad=0.0097,
+            new_min_distance_m=-1.0,
+        )
 
 
 @needs_data
