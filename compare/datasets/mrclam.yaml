@@ -112,10 +112,11 @@ mrclam:
     #   new landmark closer to a mapped one than 1.72 m less the estimate's position error is not
     #   the first of another cluster but the mapped one again (or its neighbour, which the side-
     #   by-side rule creates).  The error is the 95th percentile of the online position error on
-    #   robot 3 with jcbb (EKF 0.42 m, graph 0.12 m; the larger): 1.72 - 0.42 = 1.3 m.  It
+    #   robot 3 with jcbb (EKF 0.42 m, graph 0.12 m; the larger), from a one-off diagnostic run
+    #   of the report script's back ends, not a shipped command: 1.72 - 0.42 = 1.3 m.  It
     #   changes no jcbb figure of robot 3 (with mahalanobis the EKF's improves there: 32 -> 25
     #   landmarks, ATE 1.13 -> 0.53 m).  Not chosen blind: before this derivation 0.5, 1.0 and
-    #   1.4 m were run on all five robots (graph + jcbb: 0.5 m made robot 2 worse, 28 landmarks;
+    #   1.4 m were run on all five robots in one-off sweeps of the report's back ends (graph + jcbb: 0.5 m made robot 2 worse, 28 landmarks;
     #   1.0 m gave 18, 17, 15, 19, 17; 1.4 m the same as 1.3 m).  With the EKF it is mixed:
     #   robot 2 43 -> 25 landmarks, robot 4 18 -> 25 (the filter cannot undo the pose error that
     #   made it reject there).
@@ -144,12 +145,13 @@ mrclam:
 # ekf.jacobians = first_estimates: the first-estimates Jacobian EKF (FEJ-EKF, Huang, Mourikis &
 # Roumeliotis, IJRR 2010).  The textbook EKF linearises each landmark at a different estimate
 # every time and gains information about the map's global heading that range-bearing data
-# never carries: after the first long stretch without landmarks it held a heading error of
-# 0.35 rad with a standard deviation of 0.05 rad (robot 2; median pose NEES ~100).  Chosen on
-# robot 3 against the alternatives, each one run of `bench/mrclam_report.py`: known
-# association ATE 0.189 m and median NEES 1.16 (FEJ) against 0.325 m / 5.80 (textbook EKF) and
-# 0.307 m / 5.11 (iterated EKF, 4 linearisations per frame); jcbb with the careful rules 0.183 m
-# against 0.233 m and 0.206 m.  FEJ linearises once (ekf.iterations stays 1), so it also costs
+# never carries: on robot 2, after its first long stretch without landmarks, `twinslam run
+# --mrclam DIR --robot 2` with ekf.jacobians = current ends at ATE 0.90 m and median pose NEES
+# 126 (first_estimates: 0.37 m, 4.4).  Chosen on robot 3 against the alternatives, with the
+# report script of that time (the textbook EKF as a one-off run of it at ekf.iterations 1):
+# known association ATE 0.189 m and median NEES 1.16 (FEJ) against 0.325 m / 5.80 (textbook EKF)
+# and 0.307 m / 5.11 (iterated EKF, 4 linearisations per frame); jcbb with the careful rules
+# 0.183 m against 0.233 m and 0.206 m.  FEJ linearises once (ekf.iterations stays 1), so it also costs
 # less than the iterated update.
 # keyframes: the ~67 Hz odometry steps are composed into one predict per 100 ms (or 5 cm / 0.05
 # rad) and at every camera frame: exact in the mean, first order in the covariance (the EKF
