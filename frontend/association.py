@@ -119,6 +119,11 @@ class AssociationConfig:
       (``d2 < match_gate_d2``) pre-gates the candidates.
     - ``jcbb_max_nodes`` / ``jcbb_max_time_s``: the search stops after this many nodes or this
       much wall time and returns the best hypothesis found so far.
+    - ``jcbb_ambiguity_margin_d2`` / ``jcbb_ambiguity_radius_m``: above 0, a pairing of
+      ``jcbb``'s best hypothesis is dropped when another hypothesis with as many pairings,
+      jointly compatible and within this much joint ``D2`` of the best, pairs that observation
+      with a landmark farther than the radius from the best's (:class:`JcbbPolicy`); a margin
+      of 0 (the default) is the classic JCBB, which always commits to its best hypothesis.
     """
 
     policy: PolicyName = "mahalanobis"
@@ -128,6 +133,8 @@ class AssociationConfig:
     jcbb_confidence: float = 0.999
     jcbb_max_nodes: int = 20_000
     jcbb_max_time_s: float = 0.05
+    jcbb_ambiguity_margin_d2: float = 0.0
+    jcbb_ambiguity_radius_m: float = 0.0
 
     def __post_init__(self) -> None:
         if self.policy not in ("known", "nearest", "mahalanobis", "jcbb"):
@@ -144,6 +151,10 @@ class AssociationConfig:
                 f"AssociationConfig.new_gate_d2 ({self.new_gate_d2}) must be at least "
                 f"match_gate_d2 ({self.match_gate_d2})"
             )
+        for name in ("jcbb_ambiguity_margin_d2", "jcbb_ambiguity_radius_m"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ConfigError(f"AssociationConfig.{name} must be a number >= 0, got {value!r}")
         if not 0.0 < self.jcbb_confidence < 1.0:
             raise ConfigError(
                 f"AssociationConfig.jcbb_confidence must be in (0, 1), got {self.jcbb_confidence}"
@@ -169,6 +180,8 @@ def make_policy(config: AssociationConfig) -> AssociationPolicy:
         confidence=config.jcbb_confidence,
         max_nodes=config.jcbb_max_nodes,
         max_time_s=config.jcbb_max_time_s,
+        ambiguity_margin_d2=config.jcbb_ambiguity_margin_d2,
+        ambiguity_radius_m=config.jcbb_ambiguity_radius_m,
     )
 
 
@@ -410,6 +423,21 @@ class JcbbPolicy:
     Unpaired observations: ``NEW`` when ``d2 > new_gate_d2`` for every landmark, otherwise
     ``REJECTED``.  ``distance`` of a match is its individual ``d2``.  Written here because no
     library in the stack implements JCBB.
+
+    **Ambiguous hypotheses** (``ambiguity_margin_d2 > 0``).  With a large pose uncertainty a
+    whole constellation can fit two places of the map: after a long stretch without landmarks
+    two clusters of look-alike landmarks are both jointly compatible, and the best ``D2`` only
+    says which one the drifted pose happens to favour.  Committing to it is a coin toss that a
+    filter cannot undo and that moves the map.  So the search also keeps every hypothesis with
+    the best number of pairings (the bound already visits them all), and a pairing ``i -> j``
+    of the best hypothesis is ``REJECTED`` when some other of them with
+    ``D2 < D2_best + ambiguity_margin_d2`` pairs ``i`` with a landmark ``k`` standing farther
+    than ``ambiguity_radius_m`` from ``j``.  The margin is the likelihood ratio
+    ``exp(margin / 2)`` the best must win by (4: about 7.4).  Pairings every close rival agrees
+    on are kept, and so are rivals that only trade ``j`` for a neighbour within the radius: a
+    cluster's own landmarks seen from afar are told apart by :class:`TentativePolicy`'s rule 1,
+    and rejecting every frame in which two neighbours could swap starves the estimator of the
+    updates that shrink its uncertainty.
     """
 
     name = "jcbb"
@@ -422,6 +450,8 @@ class JcbbPolicy:
         confidence: float = 0.999,
         max_nodes: int = 20_000,
         max_time_s: float = 0.05,
+        ambiguity_margin_d2: float = 0.0,
+        ambiguity_radius_m: float = 0.0,
     ) -> None:
         AssociationConfig(  # validates
             match_gate_d2=match_gate_d2,
@@ -429,14 +459,20 @@ class JcbbPolicy:
             jcbb_confidence=confidence,
             jcbb_max_nodes=max_nodes,
             jcbb_max_time_s=max_time_s,
+            jcbb_ambiguity_margin_d2=ambiguity_margin_d2,
+            jcbb_ambiguity_radius_m=ambiguity_radius_m,
         )
         self.match_gate_d2 = match_gate_d2
         self.new_gate_d2 = new_gate_d2
         self.confidence = confidence
         self.max_nodes = max_nodes
         self.max_time_s = max_time_s
+        self.ambiguity_margin_d2 = ambiguity_margin_d2
+        self.ambiguity_radius_m = ambiguity_radius_m
         #: nodes visited by the last call (for diagnostics and tests)
         self.last_nodes = 0
+        #: observations whose pairing the last call dropped as ambiguous
+        self.last_ambiguous: tuple[int, ...] = ()
 
     def associate(self, observations: Observations, belief: LandmarkBelief) -> list[Association]:
         trivial = _trivial(observations, belief)
@@ -454,9 +490,33 @@ class JcbbPolicy:
         cands = [np.flatnonzero(compat[i])[np.argsort(d2[i, compat[i]])] for i in range(k)]
         pairable = sorted((i for i in range(k) if len(cands[i])), key=lambda i: len(cands[i]))
         best: dict[int, int] = {}
+        self.last_ambiguous = ()
         if pairable:
-            best = self._search(observations, belief, inn, cands, pairable)
-        return _decisions(best, d2, belief, self.new_gate_d2)
+            best, rivals = self._search(observations, belief, inn, cands, pairable)
+            if rivals:
+                self.last_ambiguous = self._ambiguous(best, rivals, belief.positions)
+                for i in self.last_ambiguous:
+                    del best[i]
+        out = _decisions(best, d2, belief, self.new_gate_d2)
+        for i in self.last_ambiguous:  # compatible with something: never NEW
+            out[i] = Association(i, Decision.REJECTED, None, out[i].distance)
+        return out
+
+    def _ambiguous(
+        self, best: dict[int, int], rivals: list[dict[int, int]], positions: FloatArray
+    ) -> tuple[int, ...]:
+        """The observations of ``best`` some rival pairs with a landmark farther than
+        ``ambiguity_radius_m`` from best's."""
+        out = []
+        for i, j in best.items():
+            for rival in rivals:
+                k = rival.get(i)
+                if k is None or k == j:
+                    continue
+                if float(np.hypot(*(positions[k] - positions[j]))) > self.ambiguity_radius_m:
+                    out.append(i)
+                    break
+        return tuple(sorted(out))
 
     def _search(
         self,
@@ -465,7 +525,9 @@ class JcbbPolicy:
         inn: Innovations,
         cands: list[IntArray],
         pairable: list[int],
-    ) -> dict[int, int]:
+    ) -> tuple[dict[int, int], list[dict[int, int]]]:
+        """The best hypothesis and its close rivals (class docstring; none when the
+        ambiguity margin is 0)."""
         assert belief.joint_hph is not None
         union = sorted({int(j) for i in pairable for j in cands[i]})
         joint = np.asarray(belief.joint_hph(union), dtype=np.float64)
@@ -481,6 +543,8 @@ class JcbbPolicy:
         state = {"nodes": 0, "stopped": False}
         best_pairs: list[tuple[int, int]] = []
         best_d2 = math.inf
+        keep_rivals = self.ambiguity_margin_d2 > 0
+        leaves: list[tuple[float, list[tuple[int, int]]]] = []  # with the most pairings so far
         empty = np.zeros((0, 0))
 
         def extend(
@@ -531,6 +595,13 @@ class JcbbPolicy:
             if state["stopped"]:
                 return
             if level == n_levels:
+                # a rival must come within the margin of the best; at one size the best D2 only
+                # falls, so a leaf beyond the margin now stays beyond it
+                if keep_rivals and len(pairs) >= len(best_pairs):
+                    if len(pairs) > len(best_pairs):
+                        leaves.clear()
+                    if len(pairs) > len(best_pairs) or d2 < best_d2 + self.ambiguity_margin_d2:
+                        leaves.append((d2, list(pairs)))
                 if len(pairs) > len(best_pairs) or (len(pairs) == len(best_pairs) and d2 < best_d2):
                     best_pairs, best_d2 = list(pairs), d2
                 return
@@ -563,7 +634,12 @@ class JcbbPolicy:
                 state["nodes"],
                 len(best_pairs),
             )
-        return dict(best_pairs)
+        rivals = [
+            dict(p)
+            for d, p in leaves
+            if p and p != best_pairs and d < best_d2 + self.ambiguity_margin_d2
+        ]
+        return dict(best_pairs), rivals
 
 
 # --------------------------------------------------------------------------------------------

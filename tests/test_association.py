@@ -304,6 +304,50 @@ def test_jcbb_node_limit_bounds_the_search_and_still_answers() -> None:
     assert len(matched) == len(set(matched))  # still one-to-one
 
 
+def _look_alike_pairs(heading_std: float) -> tuple[Observations, LandmarkBelief]:
+    """Two pairs of landmarks 2 m apart, one the other rotated by 0.64 rad about the robot;
+    the robot sees the first pair with heading uncertainty ``heading_std``."""
+    pair = np.array([[3.0, 1.0], [3.0, 1.2]])
+    c, s = math.cos(-0.64), math.sin(-0.64)
+    image = pair @ np.array([[c, s], [-s, c]])  # rows rotated by -0.64 rad
+    pose = Pose2.identity()
+    bel = belief(pose, np.vstack([pair, image]), pose_std=(0.02, 0.02, heading_std))
+    return observe(pose, pair), bel
+
+
+def test_jcbb_commits_to_the_best_of_two_look_alike_constellations_by_default() -> None:
+    obs, bel = _look_alike_pairs(0.4)
+    out = JcbbPolicy().associate(obs, bel)
+    assert decisions(out) == [(Decision.MATCHED, 10), (Decision.MATCHED, 11)]
+
+
+def test_jcbb_drops_pairings_a_distant_look_alike_constellation_explains_as_well() -> None:
+    obs, bel = _look_alike_pairs(0.4)
+    rival = innovations(obs, bel)
+    assert (rival.d2[:, 2:] < 16).all()  # each observation also fits the image pair
+    policy = JcbbPolicy(ambiguity_margin_d2=4.0, ambiguity_radius_m=0.5)
+    out = policy.associate(obs, bel)
+    assert decisions(out) == [(Decision.REJECTED, None), (Decision.REJECTED, None)]
+    assert policy.last_ambiguous == (0, 1)
+    # with the heading known the image pair is out of the gates: nothing to drop
+    obs, bel = _look_alike_pairs(0.1)
+    out = policy.associate(obs, bel)
+    assert decisions(out) == [(Decision.MATCHED, 10), (Decision.MATCHED, 11)]
+    assert policy.last_ambiguous == ()
+
+
+def test_jcbb_ambiguity_radius_leaves_a_neighbour_swap_to_the_best_hypothesis() -> None:
+    pose = Pose2.identity()
+    bel = belief(pose, [[4.0, 0.0], [4.0, 0.15]], pose_std=(0.05, 0.05, 0.03))
+    obs = observe(pose, [[4.0, 0.0]])
+    d2 = innovations(obs, bel).d2
+    assert d2[0, 1] - d2[0, 0] < 4.0  # the neighbour is a close rival
+    near = JcbbPolicy(ambiguity_margin_d2=4.0, ambiguity_radius_m=0.5).associate(obs, bel)
+    assert decisions(near) == [(Decision.MATCHED, 10)]
+    strict = JcbbPolicy(ambiguity_margin_d2=4.0).associate(obs, bel)
+    assert decisions(strict) == [(Decision.REJECTED, None)]
+
+
 def test_jcbb_needs_the_joint_covariance() -> None:
     full = belief(Pose2.identity(), [[2.0, 0.0]])
     bare = LandmarkBelief(full.pose, full.landmark_ids, full.positions, full.predicted, full.hph)
@@ -326,9 +370,18 @@ def test_make_policy_builds_each_policy_from_config() -> None:
         policy = make_policy(build(AssociationConfig, {"policy": name}))
         assert isinstance(policy, cls)
         assert policy.name == name
-    jc = make_policy(AssociationConfig(policy="jcbb", match_gate_d2=9.0, jcbb_max_nodes=7))
+    jc = make_policy(
+        AssociationConfig(
+            policy="jcbb",
+            match_gate_d2=9.0,
+            jcbb_max_nodes=7,
+            jcbb_ambiguity_margin_d2=4.0,
+            jcbb_ambiguity_radius_m=0.5,
+        )
+    )
     assert isinstance(jc, JcbbPolicy)
     assert (jc.match_gate_d2, jc.max_nodes) == (9.0, 7)
+    assert (jc.ambiguity_margin_d2, jc.ambiguity_radius_m) == (4.0, 0.5)
 
 
 def test_config_errors_name_the_field() -> None:
@@ -338,6 +391,10 @@ def test_config_errors_name_the_field() -> None:
         AssociationConfig(match_gate_d2=50.0, new_gate_d2=10.0)
     with pytest.raises(ConfigError, match="jcbb_confidence"):
         AssociationConfig(jcbb_confidence=1.0)
+    with pytest.raises(ConfigError, match="jcbb_ambiguity_margin_d2"):
+        AssociationConfig(jcbb_ambiguity_margin_d2=-1.0)
+    with pytest.raises(ConfigError, match="jcbb_ambiguity_radius_m"):
+        build(AssociationConfig, {"jcbb_ambiguity_radius_m": float("nan")})
 
 
 def test_malformed_observations_and_beliefs_are_input_errors() -> None:

@@ -90,6 +90,23 @@ mrclam:
       # bound is set out of reach so that a report's figures do not depend on how loaded the
       # machine is (with the default 50 ms, a busy machine cut some searches short)
       jcbb_max_time_s: 10.0
+      # JCBB does not commit to a hypothesis that a rival explains about as well (JcbbPolicy,
+      # "ambiguous hypotheses"): a pairing is dropped when another hypothesis with as many
+      # pairings, within D2 + 4 of the best (likelihood ratio e^2 ~ 7.4, the careful rule 1's
+      # margin), pairs the observation with a landmark more than 0.5 m away (rule 1's radius:
+      # a cluster's own neighbours are rule 1's business).  Not a fitted figure, and not chosen
+      # blind: a one-off diagnostic of robot 1 (graph + jcbb; the robot with the worst
+      # association) showed why its map went wrong.  After 110 s without a landmark its heading
+      # was 24 degrees off, and JCBB matched two landmarks of the south-west cluster to the
+      # cluster 2.1 m east of it (joint D2 0.3 against 1.4 for the right pairs); the map and
+      # the trajectory never recovered.  With the margin and radius 0 (every rival counts,
+      # neighbours too) all five robots were run once with the report's back ends: robot 2's
+      # graph went to 27 landmarks and ATE 1.61 m, robot 4's to 3.37 m (rejecting every frame in
+      # which neighbours could swap starves the estimator).  With the 0.5 m radius every graph
+      # figure improved or held except robot 2's landmark count (17 -> 18); the README has the
+      # table.
+      jcbb_ambiguity_margin_d2: 4.0
+      jcbb_ambiguity_radius_m: 0.5
     # Unknown association's careful rules (TentativePolicy around mahalanobis / jcbb; not used
     # with known association), each judged on robot 3 only:
     # - ambiguity: a match is dropped when an unclaimed landmark within ambiguity_radius_m =
