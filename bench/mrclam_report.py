@@ -505,9 +505,11 @@ def backend_result(
         covs = np.array([traj[i].cov for i in pick])
         nees = float(np.median(np.einsum("ni,nij,nj->n", err, np.linalg.inv(covs), err)))
 
-    scores = association_scores(run_.associations)
+    # the graph's as its batch smoother used them (with the rejected observations it placed)
+    pairs_ = (smoothed or run_).associations
+    scores = association_scores(pairs_)
     owners = dict(scores.owners) if scores is not None else {}
-    votes = Counter(run_.associations)  # (true id, landmark id) -> observations
+    votes = Counter(pairs_)  # (true id, landmark id) -> observations
     # one estimated landmark per true subject (the one with most votes) for the map error
     best: dict[int, tuple[int, int]] = {}
     for k, lid in enumerate(est.landmark_ids.tolist()):

@@ -422,13 +422,18 @@ class _Slot:
         self.rejected: list[tuple[int, str]] = []
         self.last_record_ns: int | None = None
         self.associations: list[tuple[int, int]] = []
+        #: true id of every rejected observation by ``(stamp_ns, index)``: the graph's batch
+        #: smoother may place some of them (``BatchResult.reassociated``)
+        self.rejected_ids: dict[tuple[int, int], int] = {}
 
     def score(self, obs: Observations, report: UpdateReport) -> None:
         """Keep ``(true id, landmark id)`` of the report's assignments (when ids are known)."""
         if obs.ids is None:
             return
         for o in report.outcomes:
-            if o.decision is not Decision.REJECTED and o.landmark_id is not None:
+            if o.decision is Decision.REJECTED:
+                self.rejected_ids[(report.stamp_ns, o.index)] = int(obs.ids[o.index])
+            elif o.landmark_id is not None:
                 self.associations.append((int(obs.ids[o.index]), int(o.landmark_id)))
 
     @property
@@ -686,9 +691,15 @@ def run(
             associations=tuple(slot.associations),
         )
     if batch and graph_slot is not None and hasattr(graph_slot.backend, "batch"):
-        smoothed = _run_batch(graph_slot.backend)  # smooths the graph's own associations
+        smoothed, reassociated = _run_batch(graph_slot.backend)
+        # the graph's own associations, and those of the rejected observations it placed
+        placed = [
+            (graph_slot.rejected_ids[(stamp, index)], lid)
+            for stamp, index, lid in reassociated
+            if (stamp, index) in graph_slot.rejected_ids
+        ]
         estimators["graph_batch"] = dataclasses.replace(
-            smoothed, associations=tuple(graph_slot.associations)
+            smoothed, associations=tuple(graph_slot.associations) + tuple(placed)
         )
     if shared_association and "ekf" in estimators and not estimators["ekf"].ok:
         notes.append("the EKF failed: the graph used its own association after that")
@@ -712,8 +723,9 @@ def run(
     )
 
 
-def _run_batch(graph: Any) -> EstimatorRun:
-    """Levenberg-Marquardt over the graph's whole problem, as its own estimator."""
+def _run_batch(graph: Any) -> tuple[EstimatorRun, tuple[tuple[int, int, int], ...]]:
+    """Levenberg-Marquardt over the graph's whole problem, as its own estimator; with the
+    ``(stamp_ns, index, landmark id)`` of the rejected observations it placed."""
     t0 = time.perf_counter()
     try:
         result = graph.batch()
@@ -721,14 +733,17 @@ def _run_batch(graph: Any) -> EstimatorRun:
         elapsed = time.perf_counter() - t0
         message = f"{type(exc).__name__}: {exc}"
         log.error("batch smoother failed: %s", message)
-        return EstimatorRun("graph_batch", (), None, (), (), elapsed, 0.0, message)
+        return EstimatorRun("graph_batch", (), None, (), (), elapsed, 0.0, message), ()
     elapsed = time.perf_counter() - t0
     extra = {
         k: getattr(result, k)
         for k in ("iterations", "initial_error", "final_error", "range_scale", "range_scale_std")
         if getattr(result, k, None) is not None
     }
-    return EstimatorRun(
+    reassociated = tuple(getattr(result, "reassociated", ()))
+    if reassociated:
+        extra["reassociated"] = len(reassociated)
+    run = EstimatorRun(
         name="graph_batch",
         trajectory=tuple(result.trajectory),
         final=result.estimate,
@@ -738,6 +753,7 @@ def _run_batch(graph: Any) -> EstimatorRun:
         query_s=0.0,
         extra=extra,
     )
+    return run, reassociated
 
 
 # --------------------------------------------------------------------------------------------

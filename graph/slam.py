@@ -87,6 +87,7 @@ from twinslam.graph.noise import (
     to_gtsam,
     world_to_tangent_cov,
 )
+from twinslam.graph.reassociation import HeldObservation, place
 
 log = logging.getLogger(__name__)
 
@@ -121,6 +122,12 @@ class GraphConfig:
     - ``batch_range_scale_std``: above 0, the batch smoother also estimates one range scale
       ``s`` of the whole run (every range is ``(1 + s)`` times the true one; zero-mean prior of
       this standard deviation; :mod:`twinslam.graph.calibration`).  iSAM2 is unchanged.
+    - ``batch_reassociation_gate_d2`` / ``batch_reassociation_margin_d2``: with the gate above
+      0, the observations the association policy rejected are offered again to the batch
+      smoother, each placed with the one landmark it fits within the gate by at least the
+      margin over every other (:mod:`twinslam.graph.reassociation`).  Only where the graph
+      associates itself with a policy other than ``known`` (an id the sensor reports names its
+      landmark; given associations are kept as they are).
     """
 
     keyframe_distance_m: float = 0.2
@@ -137,6 +144,9 @@ class GraphConfig:
     batch_absolute_error_tol: float = 1e-12
     factorization: Literal["qr", "cholesky"] = "qr"
     batch_range_scale_std: float = 0.0
+    batch_reassociation_gate_d2: float = 0.0
+    batch_reassociation_margin_d2: float = 4.0
+    batch_reassociation_rounds: int = 1
 
     def __post_init__(self) -> None:
         positive = {
@@ -154,6 +164,7 @@ class GraphConfig:
         for name, ivalue in (
             ("relinearize_skip", self.relinearize_skip),
             ("batch_max_iterations", self.batch_max_iterations),
+            ("batch_reassociation_rounds", self.batch_reassociation_rounds),
         ):
             if ivalue < 1:
                 raise ConfigError(f"GraphConfig.{name} must be >= 1, got {ivalue!r}")
@@ -168,6 +179,10 @@ class GraphConfig:
             raise ConfigError(
                 f"GraphConfig.batch_range_scale_std must be a number >= 0, got {scale_std!r}"
             )
+        for name in ("batch_reassociation_gate_d2", "batch_reassociation_margin_d2"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ConfigError(f"GraphConfig.{name} must be a number >= 0, got {value!r}")
         if self.robust_kernel not in ("none", "huber", "cauchy"):
             raise ConfigError(
                 f"GraphConfig.robust_kernel must be none, huber or cauchy, "
@@ -185,6 +200,10 @@ class BatchResult:
     (whitened) at the warm start and at the solution.  ``range_scale`` / ``range_scale_std``:
     the estimated range scale ``s`` and its marginal standard deviation when
     ``GraphConfig.batch_range_scale_std`` turned the calibration on (else ``None``).
+    ``reassociated``: ``(stamp_ns, observation index, landmark id)`` of every observation the
+    policy had rejected that the smoother placed (``batch_reassociation_gate_d2``); then
+    ``iterations`` counts the first solve's and ``final_error`` is the error of the final graph
+    (which holds those factors too).
     """
 
     trajectory: list[TrajectoryPoint]
@@ -194,6 +213,7 @@ class BatchResult:
     final_error: float
     range_scale: float | None = None
     range_scale_std: float | None = None
+    reassociated: tuple[tuple[int, int, int], ...] = ()
 
 
 class GraphSlam:
@@ -245,6 +265,11 @@ class GraphSlam:
         self._stamp_ns: int | None = None
         self._landmark_ids: list[int] = []  # L(j) holds landmark id _landmark_ids[j]
         self._landmark_index: dict[int, int] = {}
+        # the batch smoother's re-association: rejected observations and, per frame (update),
+        # the landmark indices it observed
+        self._held: list[HeldObservation] = []
+        self._claimed: dict[int, set[int]] = {}
+        self._frames = 0
         self._version = 0
         self._estimate_cache: tuple[int, Estimate] | None = None
         self._solves = 0  # successful iSAM2 updates and rebuilds
@@ -358,8 +383,42 @@ class GraphSlam:
 
         if graph.size() > 0:
             self._apply(graph, values, created, new_keyframe, pose_key, stamp)
+        if self._holds(associations):
+            self._hold(obs, outcomes, pose_key)
         self._advance_to(obs.stamp_ns)
         return UpdateReport(obs.stamp_ns, tuple(outcomes))
+
+    def _holds(self, associations: Sequence[Association] | None) -> bool:
+        """Whether rejected observations are kept for the batch re-association."""
+        return (
+            self.config.batch_reassociation_gate_d2 > 0
+            and associations is None
+            and self._policy.name != "known"
+        )
+
+    def _hold(self, obs: Observations, outcomes: list[ObservationOutcome], pose_key: int) -> None:
+        """Keep this frame's rejected observations and the landmarks it observed."""
+        frame = self._frames
+        self._frames += 1
+        self._claimed[frame] = {
+            self._landmark_index[o.landmark_id]
+            for o in outcomes
+            if o.decision is not Decision.REJECTED and o.landmark_id is not None
+        }
+        for o in outcomes:
+            if o.decision is Decision.REJECTED:
+                i = o.index
+                self._held.append(
+                    HeldObservation(
+                        obs.stamp_ns,
+                        i,
+                        frame,
+                        pose_key,
+                        float(obs.range_m[i]),
+                        float(obs.bearing_rad[i]),
+                        np.array(obs.cov[i], dtype=np.float64),
+                    )
+                )
 
     def heading(self) -> tuple[float, float]:
         """The heading estimate and its variance at the current time: the last keyframe's
@@ -446,18 +505,36 @@ class GraphSlam:
 
         The iSAM2 state is not changed.  Marginals come from ``gtsam.Marginals`` at the solution.
         """
-        initial = self._isam.calculateEstimate()
-        graph = self._graph
         calibrate = self.config.batch_range_scale_std > 0
-        if calibrate:
-            graph, initial = with_range_scale(graph, initial, self.config.batch_range_scale_std)
         params = self._lm_params()
         params.setRelativeErrorTol(self.config.batch_relative_error_tol)
         params.setAbsoluteErrorTol(self.config.batch_absolute_error_tol)
-        try:
+        iterations: list[int] = []
+        errors: list[float] = []
+
+        def solve(
+            plain: gtsam.NonlinearFactorGraph, start: gtsam.Values
+        ) -> tuple[gtsam.Values, gtsam.Marginals]:
+            """LM and marginals on ``plain`` (with the range scale when calibrating; a start
+            that holds ``s`` keeps it)."""
+            graph, initial = plain, start
+            if calibrate:
+                base = gtsam.Values(start)
+                scale0 = base.atVector(SCALE_KEY) if base.exists(SCALE_KEY) else None
+                if scale0 is not None:
+                    base.erase(SCALE_KEY)
+                graph, initial = with_range_scale(plain, base, self.config.batch_range_scale_std)
+                if scale0 is not None:
+                    initial.update(SCALE_KEY, scale0)
             optimizer = gtsam.LevenbergMarquardtOptimizer(graph, initial, params)
             result = optimizer.optimize()
-            marginals = gtsam.Marginals(graph, result)
+            iterations.append(int(optimizer.iterations()))
+            errors.extend((float(graph.error(initial)), float(graph.error(result))))
+            return result, gtsam.Marginals(graph, result)
+
+        try:
+            result, marginals = solve(self._graph, self._isam.calculateEstimate())
+            result, marginals, placed = self._reassociate(solve, result, marginals)
         except RuntimeError as exc:
             raise GraphSolveError(f"batch solve failed: {self._describe(exc)}") from exc
         scale = scale_std = None
@@ -475,14 +552,52 @@ class GraphSlam:
         est = self._make_estimate(pose, cov, ids, points, covs)
         traj = self._trajectory_from(result, lambda k: np.asarray(marginals.marginalCovariance(k)))
         return BatchResult(
-            traj,
-            est,
-            int(optimizer.iterations()),
-            float(graph.error(initial)),
-            float(graph.error(result)),
-            scale,
-            scale_std,
+            traj, est, iterations[0], errors[0], errors[-1], scale, scale_std, placed
         )
+
+    def _reassociate(
+        self,
+        solve: Callable[
+            [gtsam.NonlinearFactorGraph, gtsam.Values], tuple[gtsam.Values, gtsam.Marginals]
+        ],
+        result: gtsam.Values,
+        marginals: gtsam.Marginals,
+    ) -> tuple[gtsam.Values, gtsam.Marginals, tuple[tuple[int, int, int], ...]]:
+        """Place held observations and solve again, round after round (module
+        :mod:`~twinslam.graph.reassociation`); returns the solution and what was placed."""
+        held = list(self._held)
+        if not held:
+            return result, marginals, ()
+        claimed = {frame: set(js) for frame, js in self._claimed.items()}
+        graph = self._graph.clone()
+        placed: list[tuple[int, int, int]] = []
+        landmarks = list(range(len(self._landmark_ids)))
+        for _ in range(self.config.batch_reassociation_rounds):
+            chosen = place(
+                held,
+                result,
+                marginals,
+                landmarks,
+                claimed,
+                gate_d2=self.config.batch_reassociation_gate_d2,
+                margin_d2=self.config.batch_reassociation_margin_d2,
+                pre_gate_m=self.config.candidate_gate_m,
+            )
+            if not chosen:
+                break
+            for h, j in sorted(chosen.items()):
+                o = held[h]
+                graph.add(
+                    self._range_bearing_factor(o.pose_key, L(j), o.range_m, o.bearing_rad, o.cov)
+                )
+                claimed.setdefault(o.frame, set()).add(j)
+                placed.append((o.stamp_ns, o.index, self._landmark_ids[j]))
+            held = [o for h, o in enumerate(held) if h not in chosen]
+            result, marginals = solve(graph, result)
+        log.info(
+            "batch re-association placed %d of %d held observations", len(placed), len(self._held)
+        )
+        return result, marginals, tuple(sorted(placed))
 
     def belief(self, observations: Observations | None = None) -> LandmarkBelief:
         """The belief association policies get: at the current pose, with ``H Sigma H^T``.
@@ -605,15 +720,16 @@ class GraphSlam:
     def _landmark_factor(
         self, pose_key: int, landmark_key: int, obs: Observations, i: int
     ) -> gtsam.BearingRangeFactor2D:
-        noise = robust(
-            range_bearing_noise(obs.cov[i]), self.config.robust_kernel, self.config.robust_k
+        return self._range_bearing_factor(
+            pose_key, landmark_key, float(obs.range_m[i]), float(obs.bearing_rad[i]), obs.cov[i]
         )
+
+    def _range_bearing_factor(
+        self, pose_key: int, landmark_key: int, range_m: float, bearing_rad: float, cov: FloatArray
+    ) -> gtsam.BearingRangeFactor2D:
+        noise = robust(range_bearing_noise(cov), self.config.robust_kernel, self.config.robust_k)
         return gtsam.BearingRangeFactor2D(
-            pose_key,
-            landmark_key,
-            gtsam.Rot2(float(obs.bearing_rad[i])),
-            float(obs.range_m[i]),
-            noise,
+            pose_key, landmark_key, gtsam.Rot2(bearing_rad), range_m, noise
         )
 
     def _solve(

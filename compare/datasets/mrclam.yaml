@@ -181,6 +181,17 @@ mrclam:
 # finds s = +3.3 % and the map error drops to 0.024 m.  The prior's 5 % is the spread one
 # expects of a camera ranging from apparent size, not a fitted figure.  iSAM2 (the online
 # graph) and the EKF are unchanged.
+# graph.batch_reassociation_gate_d2: with unknown association the policy rejects about half of
+# the observations online (robot 1, graph + jcbb: 817 of 1519), because at that moment the pose
+# cannot tell a cluster's neighbours apart.  The batch smoother offers them again at its
+# solution (graph/reassociation.py): an observation is placed with a landmark when it passes the
+# same match gate as online (d2 < 16, with the relative pose-landmark covariance) and every
+# other landmark is worse by the careful rule 1's margin (4).  Not fitted: the gate and margin
+# are the association's own.  One round (place, solve once more) -- chosen after one all-robot
+# run of the report's back ends with rounds until nothing more was placed: later rounds placed a
+# trickle (robot 2: 240 observations in the first round, 133 more in 20 more rounds, 139 s of
+# batch time) and moved robot 4 the wrong way (ATE 0.335 m, 91.7 % right, against 0.309 m and
+# 93.7 % with one round).  Not used with known association (the barcode names the landmark).
 # Otherwise the graph keeps its defaults (QR elimination, no robust kernel:
 # the association gates see the outliers; Huber or Cauchy at 3 sigma changed nothing on robot 3).
 mrclam_backends:
@@ -189,6 +200,7 @@ mrclam_backends:
       jacobians: first_estimates
     graph:
       batch_range_scale_std: 0.05
+      batch_reassociation_gate_d2: 16.0
     keyframes:
       enabled: true
       max_distance_m: 0.05

@@ -1,0 +1,123 @@
+"""Held observations: what the association policy rejected online, offered again to the batch
+smoother.
+
+Online, a policy rejects an observation it cannot place safely: between the gates of a landmark,
+or compatible with two neighbours that the pose's uncertainty at that moment cannot tell apart.
+On MR.CLAM Dataset 6 with unknown association that is about half of them.  At the end of the
+run the smoother knows every pose far better than the policy did when the observation arrived:
+an observation the policy could not place then may fit exactly one landmark now.  Leaving it out
+costs the smoother information that known association gets; taking it blindly would bring back
+the mistakes the policy avoided.  So each held observation gets the policy's own tests again, at
+the batch solution:
+
+- candidates: the landmarks within ``pre_gate_m`` of the observation's map-frame point;
+- ``d2_j = y_j^T S_j^-1 y_j`` with ``S_j = H_j Sigma_j H_j^T + R``, where ``Sigma_j`` is the joint
+  marginal of the keyframe pose and landmark ``j`` (body tangent for the pose, from
+  ``gtsam.Marginals``): the relative uncertainty, not the absolute one (which carries the whole
+  map's unobservable drift and would make every neighbour compatible);
+- the observation is given to the best candidate when ``d2 < gate_d2`` and every other
+  candidate is worse by at least ``margin_d2`` (a neighbour within the margin: still ambiguous,
+  left out), and no other observation of its frame was given to, or matched, that landmark.
+
+The new factors are added, the graph solved again, and the test repeated on what is still held
+(the solution moved) until nothing more is placed.  Observations the policy made ``NEW`` or
+``MATCHED`` are not revisited.  Written here because GTSAM has no data association; the
+marginals and solves are GTSAM's.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Set
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+from gtsam.symbol_shorthand import L
+
+from twinslam.frontend.types import FloatArray
+from twinslam.graph.noise import from_gtsam, range_bearing_jacobians_many
+
+
+@dataclass(frozen=True)
+class HeldObservation:
+    """One rejected observation: where it came from and what it measured."""
+
+    stamp_ns: int
+    index: int  #: its row in the frame's Observations
+    frame: int  #: the update (frame) it belongs to
+    pose_key: int
+    range_m: float
+    bearing_rad: float
+    cov: FloatArray  #: (range, bearing) covariance
+
+
+def place(
+    held: list[HeldObservation],
+    values: gtsam.Values,
+    marginals: gtsam.Marginals,
+    landmarks: list[int],
+    claimed: Mapping[int, Set[int]],
+    *,
+    gate_d2: float,
+    margin_d2: float,
+    pre_gate_m: float,
+) -> dict[int, int]:
+    """One round of the module docstring's test: ``{position in held: landmark index}``.
+
+    ``landmarks`` are the landmark indices ``j`` (variables ``L(j)``) that may take
+    observations; ``claimed[frame]`` the landmark indices already observed in that frame.
+    """
+    if not held or not landmarks:
+        return {}
+    points = np.array([np.asarray(values.atPoint2(L(j))) for j in landmarks])
+    best: dict[int, tuple[float, int]] = {}  # held position -> (d2, landmark index)
+    for h, obs in enumerate(held):
+        pose = from_gtsam(values.atPose2(obs.pose_key))
+        seen = pose.apply(
+            np.array([obs.range_m * np.cos(obs.bearing_rad), obs.range_m * np.sin(obs.bearing_rad)])
+        )
+        near = np.flatnonzero(np.hypot(*(points - seen).T) <= pre_gate_m)
+        if len(near) == 0:
+            continue
+        keys = [obs.pose_key] + [L(landmarks[c]) for c in near]
+        joint = marginals.jointMarginalCovariance(keys)
+        z_hat, h_pose, h_l = range_bearing_jacobians_many(pose, points[near])
+        d2 = np.empty(len(near))
+        for t, c in enumerate(near):
+            lk = L(landmarks[c])
+            sigma = np.block(
+                [
+                    [joint.at(obs.pose_key, obs.pose_key), joint.at(obs.pose_key, lk)],
+                    [joint.at(lk, obs.pose_key), joint.at(lk, lk)],
+                ]
+            )
+            jac = np.hstack([h_pose[t], h_l[t]])
+            s = jac @ sigma @ jac.T + obs.cov
+            y = np.array(
+                [
+                    obs.range_m - z_hat[t, 0],
+                    np.remainder(obs.bearing_rad - z_hat[t, 1] + np.pi, 2 * np.pi) - np.pi,
+                ]
+            )
+            d2[t] = float(y @ np.linalg.solve(s, y))
+        order = np.argsort(d2)
+        first = float(d2[order[0]])
+        if first >= gate_d2:
+            continue
+        if len(order) > 1 and float(d2[order[1]]) - first < margin_d2:
+            continue
+        best[h] = (first, landmarks[int(near[order[0]])])
+    # one observation per landmark and frame: a landmark the frame already saw is taken, and
+    # of two held observations of one frame wanting one landmark the closer gets it
+    placed: dict[int, int] = {}
+    taken: dict[tuple[int, int], tuple[float, int]] = {}
+    for h, (d2_h, j) in best.items():
+        frame = held[h].frame
+        if j in claimed.get(frame, ()):
+            continue
+        other = taken.get((frame, j))
+        if other is None or d2_h < other[0]:
+            taken[(frame, j)] = (d2_h, h)
+    for (_, j), (_, h) in taken.items():
+        placed[h] = j
+    return placed

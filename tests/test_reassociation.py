@@ -1,0 +1,168 @@
+"""The batch smoother's re-association of rejected observations (graph/reassociation.py)."""
+
+from __future__ import annotations
+
+import math
+
+import gtsam
+import numpy as np
+import pytest
+from gtsam.symbol_shorthand import L, X
+
+from twinslam.compare.runner import FrontEnd, run
+from twinslam.frontend.association import Association, KnownPolicy, LandmarkBelief
+from twinslam.frontend.errors import ConfigError
+from twinslam.frontend.types import Decision, Observations
+from twinslam.graph.reassociation import HeldObservation, place
+from twinslam.graph.slam import GraphConfig, GraphSlam
+from twinslam.sim.run import simulate
+
+R = np.diag([0.01**2, 0.005**2])  # (range, bearing)
+POSES = [gtsam.Pose2(0.0, 0.0, 0.0), gtsam.Pose2(0.5, 0.0, 0.1)]
+MARKS = [np.array([3.0, 0.0]), np.array([3.0, 0.15]), np.array([0.0, 3.0])]
+
+
+def _measure(pose: gtsam.Pose2, point: np.ndarray) -> tuple[float, float]:
+    local = pose.transformTo(point)
+    return float(np.hypot(*local)), float(math.atan2(local[1], local[0]))
+
+
+def _solved() -> tuple[gtsam.Values, gtsam.Marginals]:
+    """Two poses seeing three landmarks (two of them 0.15 m apart) without noise."""
+    graph = gtsam.NonlinearFactorGraph()
+    graph.add(gtsam.PriorFactorPose2(X(0), POSES[0], gtsam.noiseModel.Isotropic.Sigma(3, 1e-3)))
+    graph.add(
+        gtsam.BetweenFactorPose2(
+            X(0), X(1), POSES[0].between(POSES[1]), gtsam.noiseModel.Isotropic.Sigma(3, 0.01)
+        )
+    )
+    noise = gtsam.noiseModel.Gaussian.Covariance(R[::-1, ::-1].copy())
+    values = gtsam.Values()
+    for k, pose in enumerate(POSES):
+        values.insert(X(k), pose)
+        for j, point in enumerate(MARKS):
+            r, b = _measure(pose, point)
+            graph.add(gtsam.BearingRangeFactor2D(X(k), L(j), gtsam.Rot2(b), r, noise))
+    for j, point in enumerate(MARKS):
+        values.insert(L(j), point)
+    result = gtsam.LevenbergMarquardtOptimizer(graph, values).optimize()
+    return result, gtsam.Marginals(graph, result)
+
+
+def _held(frame: int, k: int, point: np.ndarray, index: int = 0) -> HeldObservation:
+    r, b = _measure(POSES[k], point)
+    return HeldObservation(1000 * frame, index, frame, X(k), r, b, R.copy())
+
+
+def test_a_held_observation_goes_to_the_one_landmark_it_fits() -> None:
+    values, marginals = _solved()
+    held = [
+        _held(0, 1, MARKS[2]),  # fits landmark 2 alone: placed
+        _held(1, 0, np.array([3.0, 0.075])),  # halfway between 0 and 1: ambiguous
+        _held(2, 0, np.array([6.0, 6.0])),  # next to nothing: left out
+        _held(3, 0, MARKS[2]),  # its frame already observed landmark 2: left out
+        _held(4, 1, MARKS[0], 0),  # two of one frame want landmark 0: the closer gets it
+        _held(4, 1, MARKS[0] + np.array([0.0, -0.02]), 1),
+    ]
+    claimed = {3: {2}}
+    placed = place(
+        held, values, marginals, [0, 1, 2], claimed, gate_d2=16.0, margin_d2=4.0, pre_gate_m=2.0
+    )
+    assert placed == {0: 2, 4: 0}
+    # a margin no rival can clear leaves every observation with a rival in the pre-gate; the
+    # one whose landmark stands alone within it has none
+    strict = place(
+        held, values, marginals, [0, 1, 2], claimed, gate_d2=16.0, margin_d2=1e6, pre_gate_m=2.0
+    )
+    assert strict == {0: 2}
+
+
+class EveryThirdFrameRejected:
+    """Association by the simulator's ids, but every third frame is rejected whole: a policy
+    that could not decide there (the batch smoother can)."""
+
+    name = "scripted"
+
+    def __init__(self) -> None:
+        self.frames = 0
+
+    def associate(self, observations: Observations, belief: LandmarkBelief) -> list[Association]:
+        assert observations.ids is not None
+        self.frames += 1
+        mapped = set(belief.landmark_ids.tolist())
+        out = []
+        for i, k in enumerate(observations.ids.tolist()):
+            if self.frames % 3 == 0:
+                out.append(Association(i, Decision.REJECTED, None))
+            else:
+                out.append(Association(i, Decision.MATCHED if k in mapped else Decision.NEW, k))
+        return out
+
+
+def _map_error(slam: GraphSlam, truth: dict[int, np.ndarray]) -> float:
+    est = slam.batch().estimate
+    err = [est.landmarks[t] - truth[int(i)] for t, i in enumerate(est.landmark_ids)]
+    return float(np.sqrt(np.mean(np.sum(np.square(err), axis=1))))
+
+
+def test_the_smoother_places_the_rejected_observations_and_scores_them() -> None:
+    rec = simulate("landmark_field", seed=3, duration_s=60.0)
+    assert rec.true_landmarks is not None
+    truth = {
+        int(i): p for i, p in zip(rec.true_landmarks.ids, rec.true_landmarks.positions, strict=True)
+    }
+    cov0 = np.eye(3) * 1e-8
+
+    def graph(gate: float, policy: object) -> GraphSlam:
+        return GraphSlam(
+            GraphConfig(batch_reassociation_gate_d2=gate),
+            initial_pose=rec.initial_pose,
+            initial_cov=cov0,
+            policy=policy,  # type: ignore[arg-type]
+        )
+
+    on = graph(16.0, EveryThirdFrameRejected())
+    result = run(rec, FrontEnd(rec, sensor="fake"), [on], progress=False)
+    online = result.estimators["graph"].associations
+    smoothed = result.estimators["graph_batch"]
+    rejected = sum(
+        o.decision is Decision.REJECTED
+        for r in result.estimators["graph"].reports
+        for o in r.outcomes
+    )
+    placed = smoothed.extra["reassociated"]
+    assert rejected > 100
+    assert placed >= 0.9 * rejected, (placed, rejected)
+    # every placed observation is scored, and each went to its own landmark
+    assert len(smoothed.associations) == len(online) + placed
+    assert all(t == lid for t, lid in smoothed.associations)
+    # the extra observations sharpen the map
+    off = graph(0.0, EveryThirdFrameRejected())
+    run(rec, FrontEnd(rec, sensor="fake"), [off], progress=False, batch=False)
+    assert off.batch().reassociated == ()
+    assert _map_error(on, truth) < _map_error(off, truth)
+
+
+def test_known_association_and_the_default_keep_nothing_back() -> None:
+    rec = simulate("landmark_field", seed=3, duration_s=20.0)
+    for config, policy in (
+        (GraphConfig(batch_reassociation_gate_d2=16.0), KnownPolicy()),
+        (GraphConfig(), EveryThirdFrameRejected()),
+    ):
+        slam = GraphSlam(
+            config,
+            initial_pose=rec.initial_pose,
+            initial_cov=np.eye(3) * 1e-8,
+            policy=policy,  # type: ignore[arg-type]
+        )
+        run(rec, FrontEnd(rec, sensor="fake"), [slam], progress=False, batch=False)
+        assert slam.batch().reassociated == ()
+
+
+def test_config_errors_name_the_field() -> None:
+    with pytest.raises(ConfigError, match="batch_reassociation_gate_d2"):
+        GraphConfig(batch_reassociation_gate_d2=-1.0)
+    with pytest.raises(ConfigError, match="batch_reassociation_margin_d2"):
+        GraphConfig(batch_reassociation_margin_d2=float("nan"))
+    with pytest.raises(ConfigError, match="batch_reassociation_rounds"):
+        GraphConfig(batch_reassociation_rounds=0)
