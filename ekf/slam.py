@@ -139,22 +139,34 @@ class EkfConfig:
 
 
 def _check_psd3(cov: FloatArray, what: str) -> FloatArray:
-    """A finite symmetric positive semi-definite 3x3 matrix, or :class:`EkfInputError`."""
+    """A finite symmetric positive semi-definite 3x3 matrix, or :class:`EkfInputError`.
+
+    Every predict checks its step's covariance, so the common case is written in scalars (a
+    3x3 LDL^T of the symmetric part shifted by ``1e-12`` of its scale, ~10x cheaper than the
+    numpy calls); only a matrix that fails it gets the eigenvalue test."""
     c = np.asarray(cov, dtype=np.float64)
     if c.shape != (3, 3):
         raise EkfInputError(f"{what}: expected a 3x3 covariance, got shape {c.shape}")
-    if not np.all(np.isfinite(c)):
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = c.tolist()
+    values = (a00, a01, a02, a10, a11, a12, a20, a21, a22)
+    if not all(math.isfinite(v) for v in values):
         raise EkfInputError(f"{what}: covariance has non-finite entries {c.tolist()}")
-    scale = max(float(np.max(np.abs(c))), 1e-300)
-    if np.max(np.abs(c - c.T)) > _SYMMETRY_RTOL * scale:
+    scale = max(max(abs(v) for v in values), 1e-300)
+    tol = _SYMMETRY_RTOL * scale
+    if abs(a01 - a10) > tol or abs(a02 - a20) > tol or abs(a12 - a21) > tol:
         raise EkfInputError(f"{what}: covariance is not symmetric {c.tolist()}")
-    sym = 0.5 * (c + c.T)
-    try:  # fast path (every predict checks its step): PD once shifted by the tolerance
-        np.linalg.cholesky(sym + (1e-12 * scale) * np.eye(3))
-        return c
-    except np.linalg.LinAlgError:
-        pass
-    low = float(np.linalg.eigvalsh(sym)[0])
+    s01, s02, s12 = 0.5 * (a01 + a10), 0.5 * (a02 + a20), 0.5 * (a12 + a21)
+    shift = 1e-12 * scale
+    d0 = a00 + shift
+    if d0 > 0.0:
+        l10, l20 = s01 / d0, s02 / d0
+        d1 = a11 + shift - l10 * s01
+        if d1 > 0.0:
+            r12 = s12 - l20 * s01
+            d2 = a22 + shift - l20 * s02 - r12 * r12 / d1
+            if d2 > 0.0:
+                return c
+    low = float(np.linalg.eigvalsh(0.5 * (c + c.T))[0])
     if low < -1e-12 * scale:
         raise EkfInputError(
             f"{what}: covariance is not positive semi-definite (smallest eigenvalue {low:.3g})"
