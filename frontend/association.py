@@ -225,9 +225,28 @@ class Innovations:
     d2: FloatArray
 
 
+#: the last call's arguments and result: a wrapped policy and its inner policy ask for the
+#: same frame's innovations in turn (the references keep the objects, so identity is safe)
+_last_innovations: tuple[Observations, LandmarkBelief, Innovations] | None = None
+
+
 def innovations(observations: Observations, belief: LandmarkBelief) -> Innovations:
     """Innovations of all observation-landmark pairs (range-bearing, bearing wrapped with
-    :func:`twinslam.frontend.se2.wrap_angles`); a singular ``S`` gives ``d2 = inf``."""
+    :func:`twinslam.frontend.se2.wrap_angles`); a singular ``S`` gives ``d2 = inf``.
+
+    The arrays are read-only: the next call for the same two objects returns them again."""
+    global _last_innovations
+    last = _last_innovations
+    if last is not None and last[0] is observations and last[1] is belief:
+        return last[2]
+    out = _innovations(observations, belief)
+    for arr in (out.y, out.s, out.d2):
+        arr.flags.writeable = False
+    _last_innovations = (observations, belief, out)
+    return out
+
+
+def _innovations(observations: Observations, belief: LandmarkBelief) -> Innovations:
     z = np.column_stack([observations.range_m, observations.bearing_rad])
     y = z[:, None, :] - belief.predicted[None, :, :]
     y[..., 1] = wrap_angles(y[..., 1])
