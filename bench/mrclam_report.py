@@ -35,8 +35,8 @@ Sections printed:
    the CLI does.
 4. ``README tables``: the per-robot table and the summary in Markdown, ready to paste.
 
-Runtime: about 5 minutes for all five robots, six passes each (one back end and one association
-per pass), on two cores.
+Runtime: about 7 minutes for all five robots, six passes each (one back end and one association
+per pass, each in a fresh process, as one ``twinslam run`` is), on two cores.
 
 Evaluation grid: every 100 ms over ``metadata["truth_span_ns"]``, skipping stamps that fall in a
 ground-truth gap longer than 0.5 s (robot 4 has two of ~2 s).  Ground truth and estimates are
@@ -49,10 +49,12 @@ import argparse
 import dataclasses
 import logging
 import math
+import multiprocessing
 import sys
 import time
 from collections import Counter
 from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -705,27 +707,35 @@ def markdown_tables(results: Sequence[tuple[int, BackendResult]]) -> str:
     return "\n".join(lines)
 
 
+def one_pass(data: Path, robot: int, kind: str, association: str) -> BackendResult:
+    """One pass of the comparison layer and its figures (run in a fresh process)."""
+    config = pass_config(data, robot, association, kind)
+    rec = load_recording(config)
+    result = run_config(config, recording=rec, progress=False)
+    return backend_result(kind, association, result, rec, Truth.of(rec))
+
+
 def section_backends(data: Path, robots: Sequence[int], runs: Sequence[tuple[str, str]]) -> None:
     print("== back ends: ATE RMSE at 10 Hz over the truth span, no alignment; landmark RMSE")
     print("   after a rigid 2-D fit; 'right' = associations to the true landmark (majority owner)")
     results: list[tuple[int, BackendResult]] = []
-    for n in robots:
-        rec: Recording | None = None
-        for kind, association in runs:
-            config = pass_config(data, n, association, kind)
-            rec = rec or load_recording(config)
-            truth = Truth.of(rec)
-            result = run_config(config, recording=rec, progress=False)
-            res = backend_result(kind, association, result, rec, truth)
-            results.append((n, res))
-            print(
-                f"   robot {n} {kind:5s} {association:11s} ATE {res.ate_m:.3f} m  "
-                f"landmarks {res.landmarks}  map {res.landmark_rmse_m:.3f} m  "
-                f"NEES {_fmt(res.median_nees, 2)}  "
-                f"right {_fmt(100 * res.correct_fraction, 1)} %  "
-                f"x{res.real_time_factor:.0f} real time  failed updates {res.failed_updates}",
-                flush=True,
-            )
+    # one fresh process per pass, as a user's `twinslam run` is: in one long process the passes
+    # before slowed later ones (robot 5's EKF + jcbb ran at 285x after 29 other passes, 376x
+    # after the other robots' EKF + jcbb passes alone)
+    spawn = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=1, mp_context=spawn, max_tasks_per_child=1) as pool:
+        for n in robots:
+            for kind, association in runs:
+                res = pool.submit(one_pass, data, n, kind, association).result()
+                results.append((n, res))
+                print(
+                    f"   robot {n} {kind:5s} {association:11s} ATE {res.ate_m:.3f} m  "
+                    f"landmarks {res.landmarks}  map {res.landmark_rmse_m:.3f} m  "
+                    f"NEES {_fmt(res.median_nees, 2)}  "
+                    f"right {_fmt(100 * res.correct_fraction, 1)} %  "
+                    f"x{res.real_time_factor:.0f} real time  failed updates {res.failed_updates}",
+                    flush=True,
+                )
     print()
     print_table(
         [
