@@ -70,7 +70,11 @@ def test_robot1_counts_and_spans_match_plain_numpy(robot1: Recording) -> None:
     assert c["measurements_of_robots"] == int(((subjects >= 1) & (subjects <= 5)).sum()) == 407
     assert c["measurements_of_unknown_barcodes"] == int((subjects == -1).sum()) == 1
     assert robot1.metadata["unknown_barcodes"] == [43]
-    assert c["landmark_samples"] == len(np.unique(meas[landmark, 0]))
+    # one sample per camera frame: the detections of one image are logged up to 3 ms apart
+    t_ms = np.round(meas[landmark, 0] * 1e3).astype(np.int64)
+    frames = 1 + int((np.diff(t_ms) > 20).sum())
+    assert c["landmark_samples"] == frames == 962
+    assert frames < len(np.unique(t_ms))  # fewer than distinct stamps
 
     vel = robot1.of_type(VelocitySample)
     truth = robot1.of_type(TruthSample)
@@ -78,6 +82,7 @@ def test_robot1_counts_and_spans_match_plain_numpy(robot1: Recording) -> None:
     assert len(vel) == len(odo)  # odometry starts after the first Vicon stamp: nothing dropped
     assert len(truth) == len(gt)
     assert sum(len(s.range_m) for s in lms) == int(landmark.sum())
+    assert all(len(set(s.ids.tolist())) == len(s.ids) for s in lms)  # a frame sees a landmark once
 
     # spans: absolute int ns, rounded from the files' millisecond times
     lo, hi = robot1.metadata["truth_span_ns"]
@@ -388,10 +393,10 @@ def _run_slice(kind: str, robot: int, association: str = "known") -> tuple[float
 @needs_data
 @pytest.mark.parametrize("kind", ["ekf", "graph"])
 def test_short_slice_through_both_back_ends(kind: str) -> None:
-    """Robot 3, 60-120 s, known association: 142 camera frames of 13 landmarks.  Dead reckoning
+    """Robot 3, 60-120 s, known association: 126 camera frames of 13 landmarks.  Dead reckoning
     over this slice has an RMSE of 0.17 m; both back ends measured ~0.05 m."""
     ate, landmarks, updates, failed = _run_slice(kind, 3)
-    assert updates == 142
+    assert updates == 126
     assert landmarks == 13
     assert ate < 0.10
     assert failed <= 0.05 * updates  # updates a back end refuses (state unchanged) stay rare
@@ -671,7 +676,7 @@ def test_short_slice_unknown_association(kind: str) -> None:
     """The same slice with the barcodes removed (jcbb with the careful rules of mrclam.yaml):
     the same 13 landmarks as with the barcodes; both back ends measured ~0.075 m."""
     ate, landmarks, updates, failed = _run_slice(kind, 3, "jcbb")
-    assert updates == 142
+    assert updates == 126
     assert landmarks == 13
     assert ate < 0.10
     assert failed <= 0.05 * updates

@@ -15,7 +15,8 @@ and, shared by all robots, ``Landmark_Groundtruth.dat`` (subject #, x, y, x std,
 
 - ``VelocitySample(stamp, v, w)`` per odometry line; each command holds until the next, so
   logging gaps (up to ~1 s in Dataset 6) are bridged by holding the last command;
-- ``LandmarkSample`` per measurement time, with the barcodes mapped to landmark *subject numbers*
+- ``LandmarkSample`` per camera frame (measurements at most ``FRAME_TOLERANCE_NS`` after the
+  one before), with the barcodes mapped to landmark *subject numbers*
   (the ids); measurements of other robots and of barcodes that map to no landmark are skipped and
   counted in ``metadata["counts"]``;
 - ``TruthSample`` per Vicon line;
@@ -119,6 +120,13 @@ class _Table:
 
     def line_of(self, row: int) -> int:
         return int(self.lines[row])
+
+
+#: Measurements this close to the one before belong to the same camera frame: in Dataset 6 the
+#: detections of one image are logged 0-3 ms apart and images at least 149 ms apart, so a frame
+#: is one LandmarkSample (one-to-one association, the joint tests and the side-by-side rule need
+#: it), stamped at its first detection.
+FRAME_TOLERANCE_NS = 20_000_000
 
 
 def _stamps_ns(t_s: FloatArray) -> IntArray:
@@ -314,7 +322,9 @@ def read_mrclam(directory: Path | str, robot: int) -> Recording:
     keep = is_landmark & ~before
     unknown_codes = sorted({int(c) for c in codes[~is_robot & ~is_landmark]})
     kept_idx = np.flatnonzero(keep)
-    groups = np.split(kept_idx, np.flatnonzero(np.diff(meas_ns[kept_idx]) != 0) + 1)
+    # one camera frame's detections are logged up to a few ms apart: one sample per frame
+    gaps = np.diff(meas_ns[kept_idx])
+    groups = np.split(kept_idx, np.flatnonzero(gaps > FRAME_TOLERANCE_NS) + 1)
     n_landmark_samples = 0
     for g in groups:
         if g.size == 0:
