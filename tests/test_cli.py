@@ -339,7 +339,8 @@ def test_mrclam_unknown_association_holds_up_on_every_robot(
     capsys: pytest.CaptureFixture[str], tmp_path: Path
 ) -> None:
     """The graph's batch solution with jcbb (barcodes ignored) against itself with known
-    association, on all five robots (measured: 93.7-99.6 % right, ATE 0.82-1.48x)."""
+    association, on all five robots, at the ground-truth stamps (measured: 15-17 landmarks,
+    93.6-99.6 % right, ATE 0.82-1.39x)."""
     rows = {}
     for association in ("known", "jcbb"):
         out = tmp_path / association
@@ -366,9 +367,7 @@ def test_mrclam_unknown_association_holds_up_on_every_robot(
         assert jcbb[n]["right_percent"] >= 90.0, (n, jcbb[n]["right_percent"])
         ratio = jcbb[n]["ate_rmse_m"] / known[n]["ate_rmse_m"]
         assert ratio <= 1.5, (n, ratio)
-        # the target is 15 +/- 2; robot 2 builds 18 (README: three landmarks mapped from a
-        # drifted pose), the others 15-17
-        assert 13 <= jcbb[n]["landmarks_estimated"] <= 18, (n, jcbb[n]["landmarks_estimated"])
+        assert 13 <= jcbb[n]["landmarks_estimated"] <= 17, (n, jcbb[n]["landmarks_estimated"])
 
 
 def test_summary_over_robots_gives_medians_worst_and_ranges() -> None:

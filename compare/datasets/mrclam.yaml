@@ -103,8 +103,9 @@ mrclam:
       # neighbours too) all five robots were run once with the report's back ends: robot 2's
       # graph went to 27 landmarks and ATE 1.61 m, robot 4's to 3.37 m (rejecting every frame in
       # which neighbours could swap starves the estimator).  With the 0.5 m radius every graph
-      # figure improved or held except robot 2's landmark count (17 -> 18); the README has the
-      # table.
+      # figure improved or held except robot 2's landmark count (17 -> 18).  Those runs were
+      # before the reader grouped one camera frame's detections into one sample; the README has
+      # today's table.
       jcbb_ambiguity_margin_d2: 4.0
       jcbb_ambiguity_radius_m: 0.5
     # Unknown association's careful rules (TentativePolicy around mahalanobis / jcbb; not used
@@ -181,7 +182,8 @@ mrclam:
 # finds s = +3.3 % and the map error drops to 0.024 m.  The prior's 5 % is the spread one
 # expects of a camera ranging from apparent size, not a fitted figure.  iSAM2 (the online
 # graph) and the EKF are unchanged.
-# graph.batch_reassociation_gate_d2: with unknown association the policy rejects about half of
+# graph.batch_reassociation_gate_d2 (figures below from before the reader grouped one camera
+# frame's detections into one sample): with unknown association the policy rejects about half of
 # the observations online (robot 1, graph + jcbb: 817 of 1519), because at that moment the pose
 # cannot tell a cluster's neighbours apart.  The batch smoother offers them again at its
 # solution (graph/reassociation.py): an observation is placed with a landmark when it passes the
