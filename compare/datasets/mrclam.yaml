@@ -164,8 +164,8 @@ mrclam:
 # Roumeliotis, IJRR 2010).  The textbook EKF linearises each landmark at a different estimate
 # every time and gains information about the map's global heading that range-bearing data
 # never carries: on robot 2, after its first long stretch without landmarks, `twinslam run
-# --mrclam DIR --robot 2` with ekf.jacobians = current ends at ATE 0.90 m and median pose NEES
-# 126 (first_estimates: 0.37 m, 4.4).  Chosen on robot 3 against the alternatives, with the
+# --mrclam DIR --robot 2` with ekf.jacobians = current ends at ATE 0.82 m and median pose NEES
+# 95 (first_estimates: 0.38 m, 4.4).  Chosen on robot 3 against the alternatives, with the
 # report script of that time (the textbook EKF as a one-off run of it at ekf.iterations 1):
 # known association ATE 0.189 m and median NEES 1.16 (FEJ) against 0.325 m / 5.80 (textbook EKF)
 # and 0.307 m / 5.11 (iterated EKF, 4 linearisations per frame); jcbb with the careful rules
