@@ -125,7 +125,8 @@ class GraphConfig:
     - ``batch_reassociation_gate_d2`` / ``batch_reassociation_margin_d2``: with the gate above
       0, the observations the association policy rejected are offered again to the batch
       smoother, each placed with the one landmark it fits within the gate by at least the
-      margin over every other (:mod:`twinslam.graph.reassociation`).  Only where the graph
+      margin over every other (:mod:`twinslam.graph.reassociation`), in up to
+      ``batch_reassociation_rounds`` rounds of placing and solving again.  Only where the graph
       associates itself with a policy other than ``known`` (an id the sensor reports names its
       landmark; given associations are kept as they are).
     """
