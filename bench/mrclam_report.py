@@ -450,8 +450,6 @@ class BackendResult:
     failed_updates: int
 
 
-
-
 def rigid_fit_rmse(est: FloatArray, ref: FloatArray) -> float:
     """RMSE of ``est`` points after the least-squares rigid 2-D fit onto ``ref`` (Umeyama)."""
     if len(est) < 2:

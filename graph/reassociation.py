@@ -34,6 +34,7 @@ import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import L
 
+from twinslam.frontend.se2 import wrap_angle
 from twinslam.frontend.types import FloatArray
 from twinslam.graph.noise import from_gtsam, range_bearing_jacobians_many
 
@@ -93,12 +94,7 @@ def place(
             )
             jac = np.hstack([h_pose[t], h_l[t]])
             s = jac @ sigma @ jac.T + obs.cov
-            y = np.array(
-                [
-                    obs.range_m - z_hat[t, 0],
-                    np.remainder(obs.bearing_rad - z_hat[t, 1] + np.pi, 2 * np.pi) - np.pi,
-                ]
-            )
+            y = np.array([obs.range_m - z_hat[t, 0], wrap_angle(obs.bearing_rad - z_hat[t, 1])])
             d2[t] = float(y @ np.linalg.solve(s, y))
         order = np.argsort(d2)
         first = float(d2[order[0]])

@@ -71,7 +71,7 @@ from twinslam.frontend.types import (
     TrajectoryPoint,
     UpdateReport,
 )
-from twinslam.graph.calibration import SCALE_KEY, with_range_scale
+from twinslam.graph.calibration import SCALE_KEY, scaled_factor, with_range_scale
 from twinslam.graph.errors import GraphInputError, GraphSolveError
 from twinslam.graph.keyframes import KeyframePolicy, PendingOdometry
 from twinslam.graph.noise import (
@@ -269,8 +269,7 @@ class GraphSlam:
         # the batch smoother's re-association: rejected observations and, per frame (update),
         # the landmark indices it observed
         self._held: list[HeldObservation] = []
-        self._claimed: dict[int, set[int]] = {}
-        self._frames = 0
+        self._claimed: dict[int, set[int]] = {}  # frame number -> landmark indices
         self._version = 0
         self._estimate_cache: tuple[int, Estimate] | None = None
         self._solves = 0  # successful iSAM2 updates and rebuilds
@@ -399,8 +398,7 @@ class GraphSlam:
 
     def _hold(self, obs: Observations, outcomes: list[ObservationOutcome], pose_key: int) -> None:
         """Keep this frame's rejected observations and the landmarks it observed."""
-        frame = self._frames
-        self._frames += 1
+        frame = len(self._claimed)
         self._claimed[frame] = {
             self._landmark_index[o.landmark_id]
             for o in outcomes
@@ -510,32 +508,23 @@ class GraphSlam:
         params = self._lm_params()
         params.setRelativeErrorTol(self.config.batch_relative_error_tol)
         params.setAbsoluteErrorTol(self.config.batch_absolute_error_tol)
-        iterations: list[int] = []
-        errors: list[float] = []
+        graph, start = self._graph, self._isam.calculateEstimate()
+        if calibrate:  # built once; factors added later are wrapped the same way
+            graph, start = with_range_scale(graph, start, self.config.batch_range_scale_std)
 
         def solve(
-            plain: gtsam.NonlinearFactorGraph, start: gtsam.Values
-        ) -> tuple[gtsam.Values, gtsam.Marginals]:
-            """LM and marginals on ``plain`` (with the range scale when calibrating; a start
-            that holds ``s`` keeps it)."""
-            graph, initial = plain, start
-            if calibrate:
-                base = gtsam.Values(start)
-                scale0 = base.atVector(SCALE_KEY) if base.exists(SCALE_KEY) else None
-                if scale0 is not None:
-                    base.erase(SCALE_KEY)
-                graph, initial = with_range_scale(plain, base, self.config.batch_range_scale_std)
-                if scale0 is not None:
-                    initial.update(SCALE_KEY, scale0)
-            optimizer = gtsam.LevenbergMarquardtOptimizer(graph, initial, params)
+            graph: gtsam.NonlinearFactorGraph, start: gtsam.Values
+        ) -> tuple[gtsam.Values, gtsam.Marginals, int]:
+            optimizer = gtsam.LevenbergMarquardtOptimizer(graph, start, params)
             result = optimizer.optimize()
-            iterations.append(int(optimizer.iterations()))
-            errors.extend((float(graph.error(initial)), float(graph.error(result))))
-            return result, gtsam.Marginals(graph, result)
+            return result, gtsam.Marginals(graph, result), int(optimizer.iterations())
 
+        initial_error = float(graph.error(start))
         try:
-            result, marginals = solve(self._graph, self._isam.calculateEstimate())
-            result, marginals, placed = self._reassociate(solve, result, marginals)
+            result, marginals, iterations = solve(graph, start)
+            graph, result, marginals, placed = self._reassociate(
+                graph, result, marginals, solve, calibrate
+            )
         except RuntimeError as exc:
             raise GraphSolveError(f"batch solve failed: {self._describe(exc)}") from exc
         scale = scale_std = None
@@ -553,24 +542,38 @@ class GraphSlam:
         est = self._make_estimate(pose, cov, ids, points, covs)
         traj = self._trajectory_from(result, lambda k: np.asarray(marginals.marginalCovariance(k)))
         return BatchResult(
-            traj, est, iterations[0], errors[0], errors[-1], scale, scale_std, placed
+            traj,
+            est,
+            iterations,
+            initial_error,
+            float(graph.error(result)),
+            scale,
+            scale_std,
+            placed,
         )
 
     def _reassociate(
         self,
-        solve: Callable[
-            [gtsam.NonlinearFactorGraph, gtsam.Values], tuple[gtsam.Values, gtsam.Marginals]
-        ],
+        graph: gtsam.NonlinearFactorGraph,
         result: gtsam.Values,
         marginals: gtsam.Marginals,
-    ) -> tuple[gtsam.Values, gtsam.Marginals, tuple[tuple[int, int, int], ...]]:
-        """Place held observations and solve again, round after round (module
-        :mod:`~twinslam.graph.reassociation`); returns the solution and what was placed."""
+        solve: Callable[
+            [gtsam.NonlinearFactorGraph, gtsam.Values],
+            tuple[gtsam.Values, gtsam.Marginals, int],
+        ],
+        calibrate: bool,
+    ) -> tuple[
+        gtsam.NonlinearFactorGraph, gtsam.Values, gtsam.Marginals, tuple[tuple[int, int, int], ...]
+    ]:
+        """Place held observations in a copy of ``graph`` and solve again, round
+        after round (:mod:`~twinslam.graph.reassociation`); the placed factors share the range
+        scale when ``calibrate``.  Returns the graph, the solution and what was placed."""
         held = list(self._held)
         if not held:
-            return result, marginals, ()
+            return graph, result, marginals, ()
         claimed = {frame: set(js) for frame, js in self._claimed.items()}
-        graph = self._graph.clone()
+        given, graph = graph, gtsam.NonlinearFactorGraph()
+        graph.push_back(given)  # shares the factors (a range-scaled CustomFactor has no clone)
         placed: list[tuple[int, int, int]] = []
         landmarks = list(range(len(self._landmark_ids)))
         for _ in range(self.config.batch_reassociation_rounds):
@@ -588,17 +591,18 @@ class GraphSlam:
                 break
             for h, j in sorted(chosen.items()):
                 o = held[h]
-                graph.add(
-                    self._range_bearing_factor(o.pose_key, L(j), o.range_m, o.bearing_rad, o.cov)
+                factor = self._range_bearing_factor(
+                    o.pose_key, L(j), o.range_m, o.bearing_rad, o.cov
                 )
+                graph.add(scaled_factor(factor) if calibrate else factor)
                 claimed.setdefault(o.frame, set()).add(j)
                 placed.append((o.stamp_ns, o.index, self._landmark_ids[j]))
             held = [o for h, o in enumerate(held) if h not in chosen]
-            result, marginals = solve(graph, result)
+            result, marginals, _ = solve(graph, result)
         log.info(
             "batch re-association placed %d of %d held observations", len(placed), len(self._held)
         )
-        return result, marginals, tuple(sorted(placed))
+        return graph, result, marginals, tuple(sorted(placed))
 
     def belief(self, observations: Observations | None = None) -> LandmarkBelief:
         """The belief association policies get: at the current pose, with ``H Sigma H^T``.
