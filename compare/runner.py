@@ -357,6 +357,9 @@ class EstimatorRun:
     #: dataset barcodes) and was matched to or created a landmark: what association scoring
     #: needs, whatever policy decided (the policies other than ``known`` ignore the ids)
     associations: tuple[tuple[int, int], ...] = ()
+    #: ``(stamp_ns, observation index, landmark id)`` of the observations the association
+    #: policy rejected online that the batch smoother placed (``graph_batch`` only)
+    reassociated: tuple[tuple[int, int, int], ...] = ()
 
     @property
     def ok(self) -> bool:
@@ -752,6 +755,7 @@ def _run_batch(graph: Any) -> tuple[EstimatorRun, tuple[tuple[int, int, int], ..
         runtime_s=elapsed,
         query_s=0.0,
         extra=extra,
+        reassociated=reassociated,
     )
     return run, reassociated
 

@@ -136,6 +136,15 @@ def test_the_smoother_places_the_rejected_observations_and_scores_them() -> None
     # every placed observation is scored, and each went to its own landmark
     assert len(smoothed.associations) == len(online) + placed
     assert all(t == lid for t, lid in smoothed.associations)
+    # the run names them: each one a rejected observation of its update
+    rejected_keys = {
+        (r.stamp_ns, o.index)
+        for r in result.estimators["graph"].reports
+        for o in r.outcomes
+        if o.decision is Decision.REJECTED
+    }
+    assert len(smoothed.reassociated) == placed
+    assert {(stamp, index) for stamp, index, _ in smoothed.reassociated} <= rejected_keys
     # the extra observations sharpen the map
     off = graph(0.0, EveryThirdFrameRejected())
     run(rec, FrontEnd(rec, sensor="fake"), [off], progress=False, batch=False)
