@@ -454,7 +454,9 @@ def test_any_scan_gives_detections_or_input_error(
     ranges: list[float],
 ) -> None:
     scan = ScanSample(0, angle_min, angle_increment, range_min, range_max, np.array(ranges))
-    with np.errstate(all="raise"):  # a numpy warning would surface as an exception here
+    # a numpy warning would surface as an exception here; underflow is not one (numpy ignores
+    # it by default: a denormal angle such as 2.2e-308 rad gives correct, tiny products)
+    with np.errstate(all="raise", under="ignore"):
         try:
             det = CylinderDetector().detect(scan)
         except InputError:
