@@ -694,11 +694,11 @@ def run(
             associations=tuple(slot.associations),
         )
     if batch and graph_slot is not None and hasattr(graph_slot.backend, "batch"):
-        smoothed, reassociated = _run_batch(graph_slot.backend)
+        smoothed = _run_batch(graph_slot.backend)
         # the graph's own associations, and those of the rejected observations it placed
         placed = [
             (graph_slot.rejected_ids[(stamp, index)], lid)
-            for stamp, index, lid in reassociated
+            for stamp, index, lid in smoothed.reassociated
             if (stamp, index) in graph_slot.rejected_ids
         ]
         estimators["graph_batch"] = dataclasses.replace(
@@ -726,9 +726,9 @@ def run(
     )
 
 
-def _run_batch(graph: Any) -> tuple[EstimatorRun, tuple[tuple[int, int, int], ...]]:
-    """Levenberg-Marquardt over the graph's whole problem, as its own estimator; with the
-    ``(stamp_ns, index, landmark id)`` of the rejected observations it placed."""
+def _run_batch(graph: Any) -> EstimatorRun:
+    """Levenberg-Marquardt over the graph's whole problem, as its own estimator (with the
+    rejected observations it placed in ``reassociated``)."""
     t0 = time.perf_counter()
     try:
         result = graph.batch()
@@ -736,7 +736,7 @@ def _run_batch(graph: Any) -> tuple[EstimatorRun, tuple[tuple[int, int, int], ..
         elapsed = time.perf_counter() - t0
         message = f"{type(exc).__name__}: {exc}"
         log.error("batch smoother failed: %s", message)
-        return EstimatorRun("graph_batch", (), None, (), (), elapsed, 0.0, message), ()
+        return EstimatorRun("graph_batch", (), None, (), (), elapsed, 0.0, message)
     elapsed = time.perf_counter() - t0
     extra = {
         k: getattr(result, k)
@@ -746,7 +746,7 @@ def _run_batch(graph: Any) -> tuple[EstimatorRun, tuple[tuple[int, int, int], ..
     reassociated = tuple(getattr(result, "reassociated", ()))
     if reassociated:
         extra["reassociated"] = len(reassociated)
-    run = EstimatorRun(
+    return EstimatorRun(
         name="graph_batch",
         trajectory=tuple(result.trajectory),
         final=result.estimate,
@@ -757,7 +757,6 @@ def _run_batch(graph: Any) -> tuple[EstimatorRun, tuple[tuple[int, int, int], ..
         extra=extra,
         reassociated=reassociated,
     )
-    return run, reassociated
 
 
 # --------------------------------------------------------------------------------------------

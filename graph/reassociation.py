@@ -19,10 +19,11 @@ the batch solution:
   candidate is worse by at least ``margin_d2`` (a neighbour within the margin: still ambiguous,
   left out), and no other observation of its frame was given to, or matched, that landmark.
 
-The new factors are added, the graph solved again, and the test repeated on what is still held
-(the solution moved) until nothing more is placed.  Observations the policy made ``NEW`` or
-``MATCHED`` are not revisited.  Written here because GTSAM has no data association; the
-marginals and solves are GTSAM's.
+The new factors are added and the graph solved again; with
+``GraphConfig.batch_reassociation_rounds`` above 1 the test is repeated on what is still held
+(the solution moved), until nothing more is placed or the rounds are used up.  Observations
+the policy made ``NEW`` or ``MATCHED`` are not revisited.  Written here because GTSAM has no
+data association; the marginals and solves are GTSAM's.
 """
 
 from __future__ import annotations

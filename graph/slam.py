@@ -169,18 +169,13 @@ class GraphConfig:
         ):
             if ivalue < 1:
                 raise ConfigError(f"GraphConfig.{name} must be >= 1, got {ivalue!r}")
-        for name, value in (
-            ("batch_relative_error_tol", self.batch_relative_error_tol),
-            ("batch_absolute_error_tol", self.batch_absolute_error_tol),
+        for name in (
+            "batch_relative_error_tol",
+            "batch_absolute_error_tol",
+            "batch_range_scale_std",
+            "batch_reassociation_gate_d2",
+            "batch_reassociation_margin_d2",
         ):
-            if not (math.isfinite(value) and value >= 0):
-                raise ConfigError(f"GraphConfig.{name} must be a number >= 0, got {value!r}")
-        scale_std = self.batch_range_scale_std
-        if not (math.isfinite(scale_std) and scale_std >= 0):
-            raise ConfigError(
-                f"GraphConfig.batch_range_scale_std must be a number >= 0, got {scale_std!r}"
-            )
-        for name in ("batch_reassociation_gate_d2", "batch_reassociation_margin_d2"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ConfigError(f"GraphConfig.{name} must be a number >= 0, got {value!r}")

@@ -134,10 +134,10 @@ mrclam:
     #   of the report script's back ends, not a shipped command: 1.72 - 0.42 = 1.3 m.  It
     #   changes no jcbb figure of robot 3 (with mahalanobis the EKF's improves there: 32 -> 25
     #   landmarks, ATE 1.13 -> 0.53 m).  Not chosen blind: before this derivation 0.5, 1.0 and
-    #   1.4 m were run on all five robots in one-off sweeps of the report's back ends (graph + jcbb: 0.5 m made robot 2 worse, 28 landmarks;
-    #   1.0 m gave 18, 17, 15, 19, 17; 1.4 m the same as 1.3 m).  With the EKF it is mixed:
-    #   robot 2 43 -> 25 landmarks, robot 4 18 -> 25 (the filter cannot undo the pose error that
-    #   made it reject there).
+    #   1.4 m were run on all five robots in one-off sweeps of the report's back ends (graph +
+    #   jcbb: 0.5 m made robot 2 worse, 28 landmarks; 1.0 m gave 18, 17, 15, 19, 17; 1.4 m the
+    #   same as 1.3 m).  With the EKF it is mixed: robot 2 43 -> 25 landmarks, robot 4 18 -> 25
+    #   (the filter cannot undo the pose error that made it reject there).
     # Robot 3, graph + jcbb: without the rules 16 landmarks, 90 % right, ATE 0.12 m; with them
     # 15 landmarks, 99.7 % right, ATE 0.075 m (known association 0.068 m).  confirmations 3
     # (2 s window, 0.15 m radius) or 2 (5 s, 0.3 m) gave 87 % right and ATE 0.18 m there (a
@@ -169,8 +169,8 @@ mrclam:
 # report script of that time (the textbook EKF as a one-off run of it at ekf.iterations 1):
 # known association ATE 0.189 m and median NEES 1.16 (FEJ) against 0.325 m / 5.80 (textbook EKF)
 # and 0.307 m / 5.11 (iterated EKF, 4 linearisations per frame); jcbb with the careful rules
-# 0.183 m against 0.233 m and 0.206 m.  FEJ linearises once (ekf.iterations stays 1), so it also costs
-# less than the iterated update.
+# 0.183 m against 0.233 m and 0.206 m.  FEJ linearises once (ekf.iterations stays 1), so it
+# also costs less than the iterated update.
 # keyframes: the ~67 Hz odometry steps are composed into one predict per 100 ms (or 5 cm / 0.05
 # rad) and at every camera frame: exact in the mean, first order in the covariance (the EKF
 # predict's own linearisation); the EKF then predicts ~10 000 times a run instead of ~60 000.
