@@ -105,3 +105,30 @@ def inverse_observe(
     g_r = np.array([[1.0, 0.0, -range_m * s], [0.0, 1.0, range_m * c]])
     g_z = np.array([[c, -range_m * s], [s, range_m * c]])
     return m, g_r, g_z
+
+
+
+def constrain_observability(
+    h_r: FloatArray, h_m: FloatArray, robot_xy: FloatArray, landmarks: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """The measurement Jacobians closest (Frobenius norm) to ``(H_r, H_m)`` that are blind to
+    the three unobservable directions of planar SLAM: a translation of everything and a rotation
+    about the origin, ``u = [-y_r, x_r, 1, -y_m, x_m]`` with ``(x_r, y_r) = robot_xy`` and
+    ``(x_m, y_m)`` the landmark's row of ``landmarks``.  ``h_r (m, 2, 3)``, ``h_m (m, 2, 2)``,
+    ``landmarks (m, 2)``; returns ``(H*_r, H*_m)``.
+
+    Over the five columns ``H = [H_r, H_m]`` touches, ``H* = H (I - N (N^T N)^-1 N^T)`` with
+    ``N = [t_x, t_y, u]`` (the observability-constrained update of Hesch, Kottas, Bowman &
+    Roumeliotis, IEEE T-RO 30(1), 2014, for the planar case of Huang, Mourikis & Roumeliotis,
+    IJRR 29(5), 2010).  A range-bearing Jacobian depends on the landmark-robot difference only,
+    so ``H t_x = H t_y = 0`` already, and the projection reduces to the rank-1 correction along
+    ``u``'s part orthogonal to the translations, ``w = u - [(u_0 + u_3) / 2, (u_1 + u_4) / 2,
+    0, (u_0 + u_3) / 2, (u_1 + u_4) / 2]``: ``H* = H - (H w) w^T / |w|^2`` (exact; a test
+    checks it against the full projection)."""
+    e = landmarks - robot_xy  # (m, 2); w in terms of e = landmark - robot:
+    ex, ey = 0.5 * e[:, 0], 0.5 * e[:, 1]
+    w = np.column_stack([ey, -ex, np.ones(len(e)), -ey, ex])  # |w|^2 = 1 + |e|^2 / 2
+    h = np.concatenate([h_r, h_m], axis=2)  # (m, 2, 5)
+    hw = np.einsum("mij,mj->mi", h, w)
+    h = h - hw[:, :, None] * (w / (1.0 + 0.5 * np.einsum("mj,mj->m", e, e))[:, None])[:, None, :]
+    return h[:, :, :3], h[:, :, 3:]

@@ -98,7 +98,17 @@ class EkfConfig:
       long drift, the classic EKF SLAM inconsistency).  With first estimates the linearised
       system keeps those three unobservable directions.  The innovation is still
       ``z - h(x)`` at the current estimate.  It is a one-linearisation method: it cannot be
-      combined with ``iterations > 1``.
+      combined with ``iterations > 1``.  ``"observability_constrained"`` (OC-EKF, the same
+      paper's recommendation; Hesch, Kottas, Bowman & Roumeliotis, IEEE T-RO 30(1), 2014, for
+      the projection) propagates as FEJ does but takes each measurement Jacobian at the current
+      estimate and then moves it, by the least change (Frobenius norm), onto the Jacobians that
+      are blind to the three unobservable directions *as FEJ's linearisation sees them* (robot
+      at its propagated position, landmark at its first estimate;
+      :func:`twinslam.ekf.models.constrain_observability`).  It keeps FEJ's consistency where
+      a landmark's first estimate was poor: FEJ then linearises far from where the landmark
+      is believed to be (a landmark first seen under a heading error of 20 degrees, observed
+      again from 2 m), the OC-EKF as close to it as the constraint allows.  One
+      linearisation, like FEJ.
     """
 
     landmark_init: Literal["inverse", "placeholder"] = "inverse"
@@ -107,7 +117,7 @@ class EkfConfig:
     growth_factor: float = 2.0
     iterations: int = 1
     iteration_tol: float = 1e-6
-    jacobians: Literal["current", "first_estimates"] = "current"
+    jacobians: Literal["current", "first_estimates", "observability_constrained"] = "current"
 
     def __post_init__(self) -> None:
         if self.landmark_init not in ("inverse", "placeholder"):
@@ -127,13 +137,14 @@ class EkfConfig:
         tol = self.iteration_tol
         if not (math.isfinite(tol) and tol > 0):
             raise ConfigError(f"ekf.iteration_tol must be positive, got {tol!r}")
-        if self.jacobians not in ("current", "first_estimates"):
+        if self.jacobians not in ("current", "first_estimates", "observability_constrained"):
             raise ConfigError(
-                f"ekf.jacobians must be 'current' or 'first_estimates', got {self.jacobians!r}"
+                "ekf.jacobians must be 'current', 'first_estimates' or "
+                f"'observability_constrained', got {self.jacobians!r}"
             )
-        if self.jacobians == "first_estimates" and self.iterations > 1:
+        if self.jacobians != "current" and self.iterations > 1:
             raise ConfigError(
-                "ekf.jacobians = 'first_estimates' linearises once per update; it cannot be "
+                f"ekf.jacobians = {self.jacobians!r} linearises once per update; it cannot be "
                 f"combined with ekf.iterations = {self.iterations} (use 1)"
             )
 
@@ -212,7 +223,9 @@ class EkfSlam:
         self._pbuf: FloatArray = np.zeros((dim, dim))
         self._x[:3] = initial_pose.as_array()
         self._pbuf[:3, :3] = 0.5 * (cov0 + cov0.T)
-        self._fej = self.config.jacobians == "first_estimates"
+        # FEJ's propagation and bookkeeping serve both; OC-EKF projects the current Jacobian
+        self._fej = self.config.jacobians != "current"
+        self._oc = self.config.jacobians == "observability_constrained"
         # first-estimates bookkeeping: every landmark's first estimate, and the robot position
         # as last propagated (before the updates at that stamp)
         self._first: FloatArray = np.zeros((self._cap, 2))
@@ -301,7 +314,9 @@ class EkfSlam:
         p = self._pbuf
         positions = x[3:n].reshape(m, 2).copy()
         z, h_r, h_m = models.observe_many(x[:3], positions)
-        if self._fej:  # the update's own Jacobians (z stays at the current estimate)
+        if self._oc:  # the update's own Jacobians (see EkfConfig.jacobians)
+            h_r, h_m = models.constrain_observability(h_r, h_m, self._lin_xy, self._first[:m])
+        elif self._fej:  # the update's own Jacobians (z stays at the current estimate)
             lin = np.array([self._lin_xy[0], self._lin_xy[1], x[2]])
             _, h_r, h_m = models.observe_many(lin, self._first[:m])
         p_rr = self._robot_cov()
@@ -603,7 +618,7 @@ class EkfSlam:
         q = max(dx * dx + dy * dy, models.MIN_SQUARED_RANGE_M2)
         r = math.sqrt(q)
         hx, hy, hq, hr = dx, dy, q, r
-        if self._fej:  # Jacobian at the first estimates (see EkfConfig.jacobians)
+        if self._fej and not self._oc:  # Jacobian at the first estimates (see EkfConfig.jacobians)
             hx = float(self._first[j, 0]) - float(self._lin_xy[0])
             hy = float(self._first[j, 1]) - float(self._lin_xy[1])
             hq = max(hx * hx + hy * hy, models.MIN_SQUARED_RANGE_M2)
@@ -614,6 +629,12 @@ class EkfSlam:
                 [hy / hq, -hx / hq, -1.0, -hy / hq, hx / hq],
             ]
         )
+        if self._oc:  # models.constrain_observability for one landmark, in closed form
+            ex = float(self._first[j, 0]) - float(self._lin_xy[0])
+            ey = float(self._first[j, 1]) - float(self._lin_xy[1])
+            norm = 1.0 + 0.5 * (ex * ex + ey * ey)
+            w = np.array([0.5 * ey, -0.5 * ex, 1.0, -0.5 * ey, 0.5 * ex])
+            h -= np.outer([(dy * ex - dx * ey) / r, (dx * ex + dy * ey) / q - 1.0], w / norm)
         cols = [0, 1, 2, a, a + 1]
         # the five columns H touches; above the diagonal they are read from the mirrored rows
         pc = p[:, cols]

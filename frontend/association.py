@@ -124,6 +124,11 @@ class AssociationConfig:
       jointly compatible and within this much joint ``D2`` of the best, pairs that observation
       with a landmark farther than the radius from the best's (:class:`JcbbPolicy`); a margin
       of 0 (the default) is the classic JCBB, which always commits to its best hypothesis.
+    - ``jcbb_unpaired_cost_d2``: what leaving an observation unpaired costs in ``jcbb``'s
+      ranking of hypotheses, in units of joint ``D2``.  Infinite (the default) is the classic
+      JCBB: the most pairings win, then the least ``D2``.  Finite, the best hypothesis is the one
+      of least ``D2 + cost * unpaired``: a pairing is only worth adding when it raises the joint
+      ``D2`` by less than ``cost`` (:class:`JcbbPolicy`, "What a pairing must be worth").
     """
 
     policy: PolicyName = "mahalanobis"
@@ -135,6 +140,7 @@ class AssociationConfig:
     jcbb_max_time_s: float = 0.05
     jcbb_ambiguity_margin_d2: float = 0.0
     jcbb_ambiguity_radius_m: float = 0.0
+    jcbb_unpaired_cost_d2: float = math.inf
 
     def __post_init__(self) -> None:
         if self.policy not in ("known", "nearest", "mahalanobis", "jcbb"):
@@ -155,6 +161,12 @@ class AssociationConfig:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ConfigError(f"AssociationConfig.{name} must be a number >= 0, got {value!r}")
+        cost = self.jcbb_unpaired_cost_d2
+        if not (isinstance(cost, (int, float)) and cost > 0 and not math.isnan(cost)):
+            raise ConfigError(
+                f"AssociationConfig.jcbb_unpaired_cost_d2 must be positive (inf: the classic "
+                f"JCBB), got {cost!r}"
+            )
         if not 0.0 < self.jcbb_confidence < 1.0:
             raise ConfigError(
                 f"AssociationConfig.jcbb_confidence must be in (0, 1), got {self.jcbb_confidence}"
@@ -182,6 +194,7 @@ def make_policy(config: AssociationConfig) -> AssociationPolicy:
         max_time_s=config.jcbb_max_time_s,
         ambiguity_margin_d2=config.jcbb_ambiguity_margin_d2,
         ambiguity_radius_m=config.jcbb_ambiguity_radius_m,
+        unpaired_cost_d2=config.jcbb_unpaired_cost_d2,
     )
 
 
@@ -457,6 +470,19 @@ class JcbbPolicy:
     cluster's own landmarks seen from afar are told apart by :class:`TentativePolicy`'s rule 1,
     and rejecting every frame in which two neighbours could swap starves the estimator of the
     updates that shrink its uncertainty.
+
+    **What a pairing must be worth** (``unpaired_cost_d2`` finite).  The classic ranking puts
+    any hypothesis with more pairings first, however much worse its ``D2``.  Where landmarks
+    stand in a row at the spacing of their neighbours, a robot seeing a mapped one and an
+    unmapped one next to it can pair both by shifting the row one place: jointly compatible,
+    and preferred to the hypothesis that pairs the mapped one with its own landmark and leaves
+    the other unpaired (a new landmark).  Priced, the best hypothesis is the one of least
+    ``D2 + unpaired_cost_d2 * (unpaired observations)``, so a pairing is kept only when it
+    raises the joint ``D2`` by less than the cost: with the cost at ``match_gate_d2``, the
+    innovation a pairing adds *given the others* must pass the same gate an observation
+    matched alone must pass.  The bound cuts a branch once its ``D2`` plus the cost of the
+    observations it left unpaired reaches the best score (plus the ambiguity margin when
+    rivals are kept); rivals are the hypotheses within the margin of the best score.
     """
 
     name = "jcbb"
@@ -471,6 +497,7 @@ class JcbbPolicy:
         max_time_s: float = 0.05,
         ambiguity_margin_d2: float = 0.0,
         ambiguity_radius_m: float = 0.0,
+        unpaired_cost_d2: float = math.inf,
     ) -> None:
         AssociationConfig(  # validates
             match_gate_d2=match_gate_d2,
@@ -480,6 +507,7 @@ class JcbbPolicy:
             jcbb_max_time_s=max_time_s,
             jcbb_ambiguity_margin_d2=ambiguity_margin_d2,
             jcbb_ambiguity_radius_m=ambiguity_radius_m,
+            jcbb_unpaired_cost_d2=unpaired_cost_d2,
         )
         self.match_gate_d2 = match_gate_d2
         self.new_gate_d2 = new_gate_d2
@@ -488,6 +516,7 @@ class JcbbPolicy:
         self.max_time_s = max_time_s
         self.ambiguity_margin_d2 = ambiguity_margin_d2
         self.ambiguity_radius_m = ambiguity_radius_m
+        self.unpaired_cost_d2 = unpaired_cost_d2
         #: nodes visited by the last call (for diagnostics and tests)
         self.last_nodes = 0
         #: observations whose pairing the last call dropped as ambiguous
@@ -563,6 +592,10 @@ class JcbbPolicy:
         best_pairs: list[tuple[int, int]] = []
         best_d2 = math.inf
         keep_rivals = self.ambiguity_margin_d2 > 0
+        cost = self.unpaired_cost_d2
+        priced = math.isfinite(cost)  # else the classic ranking: most pairings, then least D2
+        slack = self.ambiguity_margin_d2 if keep_rivals else 0.0
+        best_score = math.inf  # priced: D2 + cost * unpaired of the best leaf
         leaves: list[tuple[float, list[tuple[int, int]]]] = []  # with the most pairings so far
         empty = np.zeros((0, 0))
 
@@ -610,8 +643,15 @@ class JcbbPolicy:
             chol: FloatArray,
             white: FloatArray,
         ) -> None:
-            nonlocal best_pairs, best_d2
+            nonlocal best_pairs, best_d2, best_score
             if state["stopped"]:
+                return
+            if level == n_levels and priced:
+                score = d2 + cost * (n_levels - len(pairs))
+                if keep_rivals and score < best_score + self.ambiguity_margin_d2:
+                    leaves.append((score, list(pairs)))
+                if score < best_score:
+                    best_pairs, best_d2, best_score = list(pairs), d2, score
                 return
             if level == n_levels:
                 # a rival must come within the margin of the best; at one size the best D2 only
@@ -630,7 +670,7 @@ class JcbbPolicy:
                 if state["stopped"]:
                     return
                 jj = int(j)
-                if jj in used or len(pairs) + remaining < len(best_pairs):
+                if jj in used or (not priced and len(pairs) + remaining < len(best_pairs)):
                     continue
                 if state["nodes"] >= self.max_nodes or time.monotonic() > deadline:
                     state["stopped"] = True
@@ -640,9 +680,15 @@ class JcbbPolicy:
                 if grown is None:
                     continue
                 trial_d2 = d2 + grown[2]
+                # priced: D2 only grows and the unpaired so far stay unpaired
+                if priced and trial_d2 + cost * (level - len(pairs)) >= best_score + slack:
+                    continue
                 if trial_d2 < gates[len(pairs)]:
                     visit(level + 1, [*pairs, (i, jj)], used | {jj}, trial_d2, grown[0], grown[1])
-            if len(pairs) + remaining - 1 >= len(best_pairs):
+            if priced:
+                if d2 + cost * (level + 1 - len(pairs)) < best_score + slack:
+                    visit(level + 1, pairs, used, d2, chol, white)
+            elif len(pairs) + remaining - 1 >= len(best_pairs):
                 visit(level + 1, pairs, used, d2, chol, white)
 
         visit(0, [], frozenset(), 0.0, empty, np.zeros(0))
@@ -653,11 +699,9 @@ class JcbbPolicy:
                 state["nodes"],
                 len(best_pairs),
             )
-        rivals = [
-            dict(p)
-            for d, p in leaves
-            if p and p != best_pairs and d < best_d2 + self.ambiguity_margin_d2
-        ]
+        top = best_score if priced else best_d2  # leaves carry the score or the D2
+        near = top + self.ambiguity_margin_d2
+        rivals = [dict(p) for d, p in leaves if p and p != best_pairs and d < near]
         return dict(best_pairs), rivals
 
 

@@ -4,6 +4,7 @@ landmark next to an old one) and a cluttered case where joint compatibility wins
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -348,6 +349,71 @@ def test_jcbb_ambiguity_radius_leaves_a_neighbour_swap_to_the_best_hypothesis() 
     assert decisions(strict) == [(Decision.REJECTED, None)]
 
 
+def _joint_d2(obs: Observations, bel: LandmarkBelief, pairs: list[tuple[int, int]]) -> float:
+    """Joint D2 of ``pairs`` (observation, landmark index) straight from its definition."""
+    assert bel.joint_hph is not None
+    inn = innovations(obs, bel)
+    c = np.array(bel.joint_hph([j for _, j in pairs]), dtype=np.float64)
+    for t, (i, _) in enumerate(pairs):
+        c[2 * t : 2 * t + 2, 2 * t : 2 * t + 2] += obs.cov[i]
+    nu = np.concatenate([inn.y[i, j] for i, j in pairs])
+    return float(nu @ np.linalg.solve(c, nu))
+
+
+def test_jcbb_priced_unpaired_observation_stops_a_shifted_pattern() -> None:
+    """Two landmarks 0.2 m apart in a row are mapped; the robot sees the second and an unmapped
+    third one 0.2 m further on.  Shifting the row by one place pairs both observations, which
+    the classic JCBB prefers (most pairings); its joint D2 is ~9.6 against ~0 for pairing the
+    one that is really there.  Priced at 8, leaving the new one unpaired is the better
+    hypothesis; at 16 the shift still pays."""
+    pose = Pose2.identity()
+    bel = belief(pose, [[2.0, 0.0], [2.0, 0.2]], pose_std=(0.02, 0.02, 0.03), landmark_std=0.02)
+    obs = observe(pose, [[2.0, 0.2], [2.0, 0.4]])
+    shifted = _joint_d2(obs, bel, [(0, 0), (1, 1)])
+    right = _joint_d2(obs, bel, [(0, 1)])
+    assert 8.0 < shifted - right < 16.0
+    assert shifted < chi2.ppf(0.999, 4)
+    classic = JcbbPolicy().associate(obs, bel)
+    assert decisions(classic) == [(Decision.MATCHED, 10), (Decision.MATCHED, 11)]
+    priced = JcbbPolicy(unpaired_cost_d2=8.0).associate(obs, bel)
+    assert decisions(priced) == [(Decision.MATCHED, 11), (Decision.REJECTED, None)]
+    dear = JcbbPolicy(unpaired_cost_d2=16.0).associate(obs, bel)
+    assert decisions(dear) == [(Decision.MATCHED, 10), (Decision.MATCHED, 11)]
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_jcbb_priced_search_finds_the_least_cost_hypothesis(seed: int) -> None:
+    """Branch and bound against brute force: of every one-to-one hypothesis whose pairings are
+    individually compatible and whose prefixes (in the search's order) pass the joint gates,
+    the policy returns the one of least ``D2 + cost * unpaired``."""
+    rng = np.random.default_rng(seed)
+    pose = Pose2.identity()
+    lm = rng.uniform([1.5, -1.0], [4.0, 1.0], size=(5, 2))
+    bel = belief(pose, lm, pose_std=(0.1, 0.1, 0.08), landmark_std=0.05)
+    seen = lm[rng.choice(5, size=3, replace=False)] + rng.normal(0.0, 0.15, (3, 2))
+    obs = observe(pose, seen)
+    cost = 6.0
+    policy = JcbbPolicy(unpaired_cost_d2=cost)
+    d2 = innovations(obs, bel).d2
+    cands = [[None, *np.flatnonzero(d2[i] < policy.match_gate_d2).tolist()] for i in range(3)]
+    pairable = sorted((i for i in range(3) if len(cands[i]) > 1), key=lambda i: len(cands[i]))
+    gates = chi2.ppf(0.999, 2 * np.arange(1, 4))
+    best = (math.inf, [])
+    for choice in itertools.product(*(cands[i] for i in pairable)):
+        pairs = [(i, j) for i, j in zip(pairable, choice, strict=True) if j is not None]
+        if len({j for _, j in pairs}) < len(pairs):
+            continue
+        prefix = [_joint_d2(obs, bel, pairs[: t + 1]) for t in range(len(pairs))]
+        if any(p >= g for p, g in zip(prefix, gates, strict=False)):
+            continue
+        score = (prefix[-1] if pairs else 0.0) + cost * (len(pairable) - len(pairs))
+        if score < best[0]:
+            best = (score, pairs)
+    out = policy.associate(obs, bel)
+    got = sorted((a.index, int(a.landmark_id) - 10) for a in out if a.decision is Decision.MATCHED)
+    assert got == sorted(best[1]), (got, best)
+
+
 def test_jcbb_needs_the_joint_covariance() -> None:
     full = belief(Pose2.identity(), [[2.0, 0.0]])
     bare = LandmarkBelief(full.pose, full.landmark_ids, full.positions, full.predicted, full.hph)
@@ -377,11 +443,13 @@ def test_make_policy_builds_each_policy_from_config() -> None:
             jcbb_max_nodes=7,
             jcbb_ambiguity_margin_d2=4.0,
             jcbb_ambiguity_radius_m=0.5,
+            jcbb_unpaired_cost_d2=16.0,
         )
     )
     assert isinstance(jc, JcbbPolicy)
     assert (jc.match_gate_d2, jc.max_nodes) == (9.0, 7)
     assert (jc.ambiguity_margin_d2, jc.ambiguity_radius_m) == (4.0, 0.5)
+    assert jc.unpaired_cost_d2 == 16.0
 
 
 def test_config_errors_name_the_field() -> None:
@@ -395,6 +463,10 @@ def test_config_errors_name_the_field() -> None:
         AssociationConfig(jcbb_ambiguity_margin_d2=-1.0)
     with pytest.raises(ConfigError, match="jcbb_ambiguity_radius_m"):
         build(AssociationConfig, {"jcbb_ambiguity_radius_m": float("nan")})
+    with pytest.raises(ConfigError, match="jcbb_unpaired_cost_d2"):
+        AssociationConfig(jcbb_unpaired_cost_d2=0.0)
+    with pytest.raises(ConfigError, match="jcbb_unpaired_cost_d2"):
+        build(AssociationConfig, {"jcbb_unpaired_cost_d2": float("nan")})
 
 
 def test_malformed_observations_and_beliefs_are_input_errors() -> None:

@@ -438,6 +438,43 @@ def test_first_estimates_update_linearises_at_the_first_landmark_estimate() -> N
     # and the covariance update is the Kalman update with that H
     k_gain = p @ h.T @ np.linalg.inv(s)
     np.testing.assert_allclose(ekf.covariance, p - k_gain @ s @ k_gain.T, atol=1e-12)
+
+
+def test_observability_constrained_update_projects_the_current_jacobian() -> None:
+    """OC-EKF: ``H`` is the current estimate's Jacobian moved, by the least change, onto those
+    blind to a translation of everything and to a rotation about the origin taken at the
+    pre-update robot position and the landmark's first estimate; innovation at the current
+    estimate, Kalman update with that ``H``."""
+    ekf = _populated(EkfConfig(jacobians="observability_constrained"))
+    d = Pose2(0.1, 0.0, 0.02)
+    ekf.predict(_step(4 * 100_000_000, d, Pose2(0.3, 0.03, 0.15) @ d))
+    x, p = ekf.state, ekf.covariance
+    belief = ekf.belief()
+    j = int(np.flatnonzero(belief.landmark_ids == 4)[0])
+    first = np.array([math.cos(0.3), math.sin(0.3)])
+    lm = x[3 + 2 * j : 5 + 2 * j]
+    zhat, h_r, h_m = models.observe(x[:3], lm)
+    h5 = np.hstack([h_r, h_m])
+    n5 = np.zeros((5, 3))
+    n5[[0, 3], 0] = 1.0
+    n5[[1, 4], 1] = 1.0
+    n5[:, 2] = [-x[1], x[0], 1.0, -first[1], first[0]]
+    projected = h5 - h5 @ n5 @ np.linalg.solve(n5.T @ n5, n5.T)  # least-change projection
+    assert np.abs(h5 @ n5[:, 2]).max() > 1e-3  # the current Jacobian is not blind to it
+    np.testing.assert_allclose(projected @ n5, 0.0, atol=1e-12)
+    report = ekf.update(_obs([0.9], [0.3], [4], stamp_ns=10**9))
+    (out,) = report.outcomes
+    h = np.zeros((2, len(x)))
+    h[:, :3], h[:, 3 + 2 * j : 5 + 2 * j] = projected[:, :3], projected[:, 3:]
+    s = h @ p @ h.T + np.diag([0.05**2, 0.02**2])
+    assert out.innovation is not None
+    assert out.innovation_cov is not None
+    y = np.array([0.9 - zhat[0], wrap_angle(0.3 - float(zhat[1]))])
+    np.testing.assert_allclose(out.innovation, y, atol=1e-12)
+    np.testing.assert_allclose(out.innovation_cov, s, atol=1e-12)
+    np.testing.assert_allclose(belief.hph[j], h @ p @ h.T, atol=1e-12)
+    k_gain = p @ h.T @ np.linalg.inv(s)
+    np.testing.assert_allclose(ekf.covariance, p - k_gain @ s @ k_gain.T, atol=1e-12)
     np.testing.assert_allclose(ekf.state, x + k_gain @ y, atol=1e-12)
 
 
@@ -590,6 +627,8 @@ def test_config_rejects_bad_values() -> None:
         EkfConfig(jacobians="latest")  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match="iterations"):
         EkfConfig(jacobians="first_estimates", iterations=3)
+    with pytest.raises(ConfigError, match="observability_constrained"):
+        EkfConfig(jacobians="observability_constrained", iterations=2)
 
 
 # --------------------------------------------------------------------------------------------
@@ -972,13 +1011,13 @@ def _sim_nees_interval(
     return float(np.mean(nees)), float(lo), float(hi)
 
 
-@pytest.mark.parametrize("jacobians", ["current", "first_estimates"])
+@pytest.mark.parametrize("jacobians", ["current", "first_estimates", "observability_constrained"])
 def test_simulated_pose_nees_over_30_seeds_is_inside_the_chi_square_interval(
     jacobians: str,
 ) -> None:
     """The simulator's slip and sensor noise against the filter's model (front end's noise
     objects): 30 seeds of 20 s in the basic world, fake sensor, known ids, start known exactly;
-    the textbook EKF and the first-estimates Jacobian EKF."""
+    the textbook EKF, the first-estimates Jacobian EKF and the observability-constrained EKF."""
     config = EkfConfig(jacobians=jacobians)  # type: ignore[arg-type]
     mean, lo, hi = _sim_nees_interval("basic", range(30), 20.0, config)
     assert lo <= mean <= hi, (mean, lo, hi)
@@ -988,13 +1027,13 @@ def test_first_estimates_jacobians_keep_the_unobservable_heading_uncertainty() -
     """Range-bearing landmarks never observe a rotation of the whole map about the start, so
     the robot's heading variance cannot fall below the start's (landmarks unknown at first).
     The textbook EKF, linearising each landmark at a different estimate every time, gains that
-    information anyway (seen here: below half of it within two minutes); the FEJ-EKF keeps it
-    (Huang, Mourikis & Roumeliotis, IJRR 2010) and is no less accurate."""
+    information anyway (seen here: below half of it within two minutes); the FEJ-EKF and the
+    OC-EKF keep it (Huang, Mourikis & Roumeliotis, IJRR 2010) and are no less accurate."""
     sigma0 = 0.05
     cov0 = np.diag([1e-4, 1e-4, sigma0**2])
     lowest = {}
     error = {}
-    for jacobians in ("current", "first_estimates"):
+    for jacobians in ("current", "first_estimates", "observability_constrained"):
         config = EkfConfig(jacobians=jacobians)  # type: ignore[arg-type]
         result = run_recording(
             simulate("landmark_field", seed=0, duration_s=120.0),
@@ -1008,8 +1047,9 @@ def test_first_estimates_jacobians_keep_the_unobservable_heading_uncertainty() -
         error[jacobians] = result.ekf.pose().distance_to(result.truth)
         np.linalg.cholesky(result.ekf.covariance)
     assert lowest["current"] < 0.5, lowest
-    assert lowest["first_estimates"] >= 0.999, lowest
-    assert error["first_estimates"] <= max(1.5 * error["current"], 0.02), error
+    for constrained in ("first_estimates", "observability_constrained"):
+        assert lowest[constrained] >= 0.999, lowest
+        assert error[constrained] <= max(1.5 * error["current"], 0.02), error
 
 
 @pytest.mark.slow

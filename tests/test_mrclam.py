@@ -250,13 +250,14 @@ def test_shipped_parameters_load_typed() -> None:
     assert params.initial.cov().shape == (3, 3)
     from twinslam.compare.config import mrclam_backend_options
 
-    options = mrclam_backend_options()  # the EKF on this data is the first-estimates EKF
-    assert options["ekf"].jacobians == "first_estimates"
+    options = mrclam_backend_options()  # the EKF on this data: the OC-EKF
+    assert options["ekf"].jacobians == "observability_constrained"
     assert options["ekf"].iterations == 1
     assert options["keyframes"].enabled  # ~67 Hz odometry composed to ~10 Hz predicts
     assert options["keyframes"].max_interval_s == pytest.approx(0.1)
     # JCBB bounded by its node count only: the figures must not depend on the machine's load
     assert params.association.jcbb_max_time_s >= 1.0
+    assert params.association.jcbb_unpaired_cost_d2 == params.association.match_gate_d2
 
 
 def test_parameter_file_errors_name_the_field(tmp_path: Path) -> None:
