@@ -323,7 +323,7 @@ def test_mrclam_all_robots_write_one_report_each_and_a_summary(
     assert all(r["ate_rmse_m"] is not None and r["ate_rmse_m"] > 0 for r in rows)
     assert "| robot | estimator |" in out
     # the known-association targets on every robot of Dataset 6 (measured: EKF ATE median
-    # 0.373 m, graph 0.136 m; EKF median NEES 0.70-5.39)
+    # 0.362 m, graph 0.135 m; EKF median NEES 0.70-5.41)
     by = {(r["robot"], r["estimator"]): r for r in rows}
     ekf = [by[(n, "ekf")] for n in range(1, 6)]
     graph = [by[(n, "graph")] for n in range(1, 6)]
@@ -340,7 +340,7 @@ def test_mrclam_unknown_association_holds_up_on_every_robot(
 ) -> None:
     """The graph's batch solution with jcbb (barcodes ignored) against itself with known
     association, on all five robots, at the ground-truth stamps (measured: 15-17 landmarks,
-    93.6-99.6 % right, ATE 0.82-1.39x)."""
+    93.6-99.6 % right, ATE 0.82-1.49x)."""
     rows = {}
     for association in ("known", "jcbb"):
         out = tmp_path / association
