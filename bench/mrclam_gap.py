@@ -111,6 +111,8 @@ def gap(data: Path, robot: int, kind: str) -> Gap:
         for o in report.outcomes:
             if o.decision is not Decision.REJECTED and o.landmark_id is not None:
                 used[(report.stamp_ns, o.index)] = int(o.landmark_id)
+    for stamp, index, _ in scored.unmatched:
+        del used[(stamp, index)]
     for stamp, index, lid in scored.reassociated:
         used[(stamp, index)] = lid
     wrong = set()

@@ -358,8 +358,12 @@ class EstimatorRun:
     #: needs, whatever policy decided (the policies other than ``known`` ignore the ids)
     associations: tuple[tuple[int, int], ...] = ()
     #: ``(stamp_ns, observation index, landmark id)`` of the observations the association
-    #: policy rejected online that the batch smoother placed (``graph_batch`` only)
+    #: policy rejected online that the batch smoother placed (``graph_batch`` only; with
+    #: ``batch_recheck_matches`` also the online matches it took out and placed again)
     reassociated: tuple[tuple[int, int, int], ...] = ()
+    #: ``(stamp_ns, observation index, landmark id)`` of the online matches the batch smoother
+    #: took out (``graph_batch`` with ``batch_recheck_matches`` only)
+    unmatched: tuple[tuple[int, int, int], ...] = ()
 
     @property
     def ok(self) -> bool:
@@ -425,6 +429,8 @@ class _Slot:
         self.rejected: list[tuple[int, str]] = []
         self.last_record_ns: int | None = None
         self.associations: list[tuple[int, int]] = []
+        #: ``(stamp_ns, index)`` of each entry of ``associations``
+        self.associated_at: list[tuple[int, int]] = []
         #: true id of every rejected observation by ``(stamp_ns, index)``: the graph's batch
         #: smoother may place some of them (``BatchResult.reassociated``)
         self.rejected_ids: dict[tuple[int, int], int] = {}
@@ -438,6 +444,7 @@ class _Slot:
                 self.rejected_ids[(report.stamp_ns, o.index)] = int(obs.ids[o.index])
             elif o.landmark_id is not None:
                 self.associations.append((int(obs.ids[o.index]), int(o.landmark_id)))
+                self.associated_at.append((report.stamp_ns, o.index))
 
     @property
     def alive(self) -> bool:
@@ -695,14 +702,22 @@ def run(
         )
     if batch and graph_slot is not None and hasattr(graph_slot.backend, "batch"):
         smoothed = _run_batch(graph_slot.backend)
-        # the graph's own associations, and those of the rejected observations it placed
+        # the graph's own associations less the matches it took out, and those of the
+        # observations it placed
+        taken_out = {(stamp, index) for stamp, index, _ in smoothed.unmatched}
+        true_ids = dict(graph_slot.rejected_ids)
+        kept = []
+        for where, pair in zip(graph_slot.associated_at, graph_slot.associations, strict=True):
+            true_ids[where] = pair[0]
+            if where not in taken_out:
+                kept.append(pair)
         placed = [
-            (graph_slot.rejected_ids[(stamp, index)], lid)
+            (true_ids[(stamp, index)], lid)
             for stamp, index, lid in smoothed.reassociated
-            if (stamp, index) in graph_slot.rejected_ids
+            if (stamp, index) in true_ids
         ]
         estimators["graph_batch"] = dataclasses.replace(
-            smoothed, associations=tuple(graph_slot.associations) + tuple(placed)
+            smoothed, associations=tuple(kept) + tuple(placed)
         )
     if shared_association and "ekf" in estimators and not estimators["ekf"].ok:
         notes.append("the EKF failed: the graph used its own association after that")
@@ -746,6 +761,9 @@ def _run_batch(graph: Any) -> EstimatorRun:
     reassociated = tuple(getattr(result, "reassociated", ()))
     if reassociated:
         extra["reassociated"] = len(reassociated)
+    unmatched = tuple(getattr(result, "unmatched", ()))
+    if unmatched:
+        extra["unmatched"] = len(unmatched)
     return EstimatorRun(
         name="graph_batch",
         trajectory=tuple(result.trajectory),
@@ -756,6 +774,7 @@ def _run_batch(graph: Any) -> EstimatorRun:
         query_s=0.0,
         extra=extra,
         reassociated=reassociated,
+        unmatched=unmatched,
     )
 
 

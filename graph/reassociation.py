@@ -22,8 +22,18 @@ the batch solution:
 The new factors are added and the graph solved again; with
 ``GraphConfig.batch_reassociation_rounds`` above 1 the test is repeated on what is still held
 (the solution moved), until nothing more is placed or the rounds are used up.  Observations
-the policy made ``NEW`` or ``MATCHED`` are not revisited.  Written here because GTSAM has no
-data association; the marginals and solves are GTSAM's.
+the policy made ``NEW`` are not revisited.  Written here because GTSAM has no data
+association; the marginals and solves are GTSAM's.
+
+**Matches judged again** (``GraphConfig.batch_recheck_matches``).  The policy matched an
+observation when it fitted a landmark at the pose it knew then; a held one is placed only when
+it fits one landmark better than every other by the margin at the solution.  With the re-check
+the matches get that same test, at the first solution, before anything is placed: a match
+whose own landmark is not the clear best there (a neighbour within the margin, or a better
+one, or its own beyond the gate) is taken out of the graph, which is solved again, and joins
+the held observations.  Each observation the smoother keeps has then passed one test, at one
+estimate, whichever way the policy decided online.  Its own factor is in the solution it is
+judged at, which favours keeping it.
 """
 
 from __future__ import annotations
@@ -69,6 +79,53 @@ def place(
     ``landmarks`` are the landmark indices ``j`` (variables ``L(j)``) that may take
     observations; ``claimed[frame]`` the landmark indices already observed in that frame.
     """
+    best = _fits(held, values, marginals, landmarks, gate_d2, margin_d2, pre_gate_m)
+    # one observation per landmark and frame: a landmark the frame already saw is taken, and
+    # of two held observations of one frame wanting one landmark the closer gets it
+    placed: dict[int, int] = {}
+    taken: dict[tuple[int, int], tuple[float, int]] = {}
+    for h, (d2_h, j) in best.items():
+        frame = held[h].frame
+        if j in claimed.get(frame, ()):
+            continue
+        other = taken.get((frame, j))
+        if other is None or d2_h < other[0]:
+            taken[(frame, j)] = (d2_h, h)
+    for (_, j), (_, h) in taken.items():
+        placed[h] = j
+    return placed
+
+
+def unmatch(
+    matches: list[tuple[HeldObservation, int]],
+    values: gtsam.Values,
+    marginals: gtsam.Marginals,
+    landmarks: list[int],
+    *,
+    gate_d2: float,
+    margin_d2: float,
+    pre_gate_m: float,
+) -> list[int]:
+    """The positions in ``matches`` (observation, its landmark index) whose observation does not
+    pass the module docstring's test for its own landmark at this solution ("Matches judged
+    again"): another landmark fits within the margin, or better, or its own is beyond the
+    gate."""
+    seen = [o for o, _ in matches]
+    fits = _fits(seen, values, marginals, landmarks, gate_d2, margin_d2, pre_gate_m)
+    return [m for m, (_, j) in enumerate(matches) if fits.get(m, (0.0, -1))[1] != j]
+
+
+def _fits(
+    held: list[HeldObservation],
+    values: gtsam.Values,
+    marginals: gtsam.Marginals,
+    landmarks: list[int],
+    gate_d2: float,
+    margin_d2: float,
+    pre_gate_m: float,
+) -> dict[int, tuple[float, int]]:
+    """``{position: (d2, landmark index)}`` of the observations whose best landmark is within
+    the gate and beats every other by the margin."""
     if not held or not landmarks:
         return {}
     points = np.array([np.asarray(values.atPoint2(L(j))) for j in landmarks])
@@ -104,17 +161,4 @@ def place(
         if len(order) > 1 and float(d2[order[1]]) - first < margin_d2:
             continue
         best[h] = (first, landmarks[int(near[order[0]])])
-    # one observation per landmark and frame: a landmark the frame already saw is taken, and
-    # of two held observations of one frame wanting one landmark the closer gets it
-    placed: dict[int, int] = {}
-    taken: dict[tuple[int, int], tuple[float, int]] = {}
-    for h, (d2_h, j) in best.items():
-        frame = held[h].frame
-        if j in claimed.get(frame, ()):
-            continue
-        other = taken.get((frame, j))
-        if other is None or d2_h < other[0]:
-            taken[(frame, j)] = (d2_h, h)
-    for (_, j), (_, h) in taken.items():
-        placed[h] = j
-    return placed
+    return best

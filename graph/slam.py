@@ -87,7 +87,7 @@ from twinslam.graph.noise import (
     to_gtsam,
     world_to_tangent_cov,
 )
-from twinslam.graph.reassociation import HeldObservation, place
+from twinslam.graph.reassociation import HeldObservation, place, unmatch
 
 log = logging.getLogger(__name__)
 
@@ -129,6 +129,11 @@ class GraphConfig:
       ``batch_reassociation_rounds`` rounds of placing and solving again.  Only where the graph
       associates itself with a policy other than ``known`` (an id the sensor reports names its
       landmark; given associations are kept as they are).
+    - ``batch_recheck_matches``: with the re-association on, the observations the policy
+      matched online are judged first by the same test at the first batch solution; one that
+      does not fit its own landmark best by the margin (within the gate) is taken out and
+      held with the rejected ones, which the placement then offers to every landmark
+      (:mod:`twinslam.graph.reassociation`, "Matches judged again").
     """
 
     keyframe_distance_m: float = 0.2
@@ -148,6 +153,7 @@ class GraphConfig:
     batch_reassociation_gate_d2: float = 0.0
     batch_reassociation_margin_d2: float = 4.0
     batch_reassociation_rounds: int = 1
+    batch_recheck_matches: bool = False
 
     def __post_init__(self) -> None:
         positive = {
@@ -179,6 +185,11 @@ class GraphConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ConfigError(f"GraphConfig.{name} must be a number >= 0, got {value!r}")
+        if not isinstance(self.batch_recheck_matches, bool):
+            raise ConfigError(
+                "GraphConfig.batch_recheck_matches must be true or false, "
+                f"got {self.batch_recheck_matches!r}"
+            )
         if self.robust_kernel not in ("none", "huber", "cauchy"):
             raise ConfigError(
                 f"GraphConfig.robust_kernel must be none, huber or cauchy, "
@@ -199,7 +210,9 @@ class BatchResult:
     ``reassociated``: ``(stamp_ns, observation index, landmark id)`` of every observation the
     policy had rejected that the smoother placed (``batch_reassociation_gate_d2``); then
     ``iterations`` counts the first solve's and ``final_error`` is the error of the final graph
-    (which holds those factors too).
+    (which holds those factors too).  ``unmatched``: ``(stamp_ns, observation index, landmark
+    id)`` of every online match the smoother took out (``batch_recheck_matches``); one it then
+    placed again is in ``reassociated`` too, with the landmark it went to.
     """
 
     trajectory: list[TrajectoryPoint]
@@ -210,6 +223,7 @@ class BatchResult:
     range_scale: float | None = None
     range_scale_std: float | None = None
     reassociated: tuple[tuple[int, int, int], ...] = ()
+    unmatched: tuple[tuple[int, int, int], ...] = ()
 
 
 class GraphSlam:
@@ -265,6 +279,9 @@ class GraphSlam:
         # the landmark indices it observed
         self._held: list[HeldObservation] = []
         self._claimed: dict[int, set[int]] = {}  # frame number -> landmark indices
+        # online matches, for batch_recheck_matches: (observation, landmark index, its factor's
+        # index in _graph)
+        self._matches: list[tuple[HeldObservation, int, int]] = []
         self._version = 0
         self._estimate_cache: tuple[int, Estimate] | None = None
         self._solves = 0  # successful iSAM2 updates and rebuilds
@@ -361,6 +378,7 @@ class GraphSlam:
             next_id = max(next_id, lid + 1)
         # ... then one factor per associated observation.
         outcomes: list[ObservationOutcome] = []
+        matched_at: list[tuple[int, int, int]] = []  # (observation, landmark index, factor)
         for a in ordered:
             i = a.index
             if a.decision is Decision.REJECTED:
@@ -374,11 +392,18 @@ class GraphSlam:
                 lid = new_ids[i]
                 outcomes.append(ObservationOutcome(i, Decision.NEW, lid))
             j = created[lid] if lid in created else self._landmark_index[lid]
+            if a.decision is Decision.MATCHED:
+                matched_at.append((i, j, graph.size()))
             graph.add(self._landmark_factor(pose_key, L(j), obs, i))
 
         if graph.size() > 0:
             self._apply(graph, values, created, new_keyframe, pose_key, stamp)
         if self._holds(associations):
+            if self.config.batch_recheck_matches:
+                base = self._graph.size() - graph.size()  # _commit appended them in order
+                frame = len(self._claimed)
+                for i, j, t in matched_at:
+                    self._matches.append((self._observation(obs, i, frame, pose_key), j, base + t))
             self._hold(obs, outcomes, pose_key)
         self._advance_to(obs.stamp_ns)
         return UpdateReport(obs.stamp_ns, tuple(outcomes))
@@ -401,18 +426,19 @@ class GraphSlam:
         }
         for o in outcomes:
             if o.decision is Decision.REJECTED:
-                i = o.index
-                self._held.append(
-                    HeldObservation(
-                        obs.stamp_ns,
-                        i,
-                        frame,
-                        pose_key,
-                        float(obs.range_m[i]),
-                        float(obs.bearing_rad[i]),
-                        np.array(obs.cov[i], dtype=np.float64),
-                    )
-                )
+                self._held.append(self._observation(obs, o.index, frame, pose_key))
+
+    @staticmethod
+    def _observation(obs: Observations, i: int, frame: int, pose_key: int) -> HeldObservation:
+        return HeldObservation(
+            obs.stamp_ns,
+            i,
+            frame,
+            pose_key,
+            float(obs.range_m[i]),
+            float(obs.bearing_rad[i]),
+            np.array(obs.cov[i], dtype=np.float64),
+        )
 
     def heading(self) -> tuple[float, float]:
         """The heading estimate and its variance at the current time: the last keyframe's
@@ -517,7 +543,7 @@ class GraphSlam:
         initial_error = float(graph.error(start))
         try:
             result, marginals, iterations = solve(graph, start)
-            graph, result, marginals, placed = self._reassociate(
+            graph, result, marginals, placed, unmatched = self._reassociate(
                 graph, result, marginals, solve, calibrate
             )
         except RuntimeError as exc:
@@ -545,6 +571,7 @@ class GraphSlam:
             scale,
             scale_std,
             placed,
+            unmatched,
         )
 
     def _reassociate(
@@ -558,19 +585,53 @@ class GraphSlam:
         ],
         calibrate: bool,
     ) -> tuple[
-        gtsam.NonlinearFactorGraph, gtsam.Values, gtsam.Marginals, tuple[tuple[int, int, int], ...]
+        gtsam.NonlinearFactorGraph,
+        gtsam.Values,
+        gtsam.Marginals,
+        tuple[tuple[int, int, int], ...],
+        tuple[tuple[int, int, int], ...],
     ]:
-        """Place held observations in a copy of ``graph`` and solve again, round
-        after round (:mod:`~twinslam.graph.reassociation`); the placed factors share the range
-        scale when ``calibrate``.  Returns the graph, the solution and what was placed."""
+        """Judge the online matches again (``batch_recheck_matches``), then place held
+        observations in a copy of ``graph`` and solve again, round after round
+        (:mod:`~twinslam.graph.reassociation`); the placed factors share the range scale when
+        ``calibrate``.  Returns the graph, the solution, what was placed and what was taken out."""
         held = list(self._held)
-        if not held:
-            return graph, result, marginals, ()
         claimed = {frame: set(js) for frame, js in self._claimed.items()}
+        landmarks = list(range(len(self._landmark_ids)))
+        unmatched: list[tuple[int, int, int]] = []
+        if self._matches:
+            out = unmatch(
+                [(o, j) for o, j, _ in self._matches],
+                result,
+                marginals,
+                landmarks,
+                gate_d2=self.config.batch_reassociation_gate_d2,
+                margin_d2=self.config.batch_reassociation_margin_d2,
+                pre_gate_m=self.config.candidate_gate_m,
+            )
+            if out:
+                drop = {self._matches[m][2] for m in out}
+                kept = gtsam.NonlinearFactorGraph()
+                for f in range(self._graph.size()):
+                    if f not in drop:
+                        kept.push_back(self._graph.at(f))
+                if calibrate:
+                    std = self.config.batch_range_scale_std
+                    graph, _ = with_range_scale(kept, gtsam.Values(), std)
+                else:
+                    graph = kept
+                for m in out:
+                    o, j, _ = self._matches[m]
+                    claimed[o.frame].discard(j)
+                    held.append(o)
+                    unmatched.append((o.stamp_ns, o.index, self._landmark_ids[j]))
+                result, marginals, _ = solve(graph, result)
+                log.info("batch re-check took out %d of %d matches", len(out), len(self._matches))
+        if not held:
+            return graph, result, marginals, (), tuple(sorted(unmatched))
         given, graph = graph, gtsam.NonlinearFactorGraph()
         graph.push_back(given)  # shares the factors (a range-scaled CustomFactor has no clone)
         placed: list[tuple[int, int, int]] = []
-        landmarks = list(range(len(self._landmark_ids)))
         for _ in range(self.config.batch_reassociation_rounds):
             chosen = place(
                 held,
@@ -595,9 +656,9 @@ class GraphSlam:
             held = [o for h, o in enumerate(held) if h not in chosen]
             result, marginals, _ = solve(graph, result)
         log.info(
-            "batch re-association placed %d of %d held observations", len(placed), len(self._held)
+            "batch re-association placed %d of %d held observations", len(placed), len(held)
         )
-        return graph, result, marginals, tuple(sorted(placed))
+        return graph, result, marginals, tuple(sorted(placed)), tuple(sorted(unmatched))
 
     def belief(self, observations: Observations | None = None) -> LandmarkBelief:
         """The belief association policies get: at the current pose, with ``H Sigma H^T``.

@@ -253,6 +253,7 @@ def test_shipped_parameters_load_typed() -> None:
     options = mrclam_backend_options()  # the EKF on this data: the OC-EKF
     assert options["ekf"].jacobians == "observability_constrained"
     assert options["ekf"].iterations == 1
+    assert options["graph"].batch_recheck_matches  # the smoother judges the matches again
     assert options["keyframes"].enabled  # ~67 Hz odometry composed to ~10 Hz predicts
     assert options["keyframes"].max_interval_s == pytest.approx(0.1)
     # JCBB bounded by its node count only: the figures must not depend on the machine's load

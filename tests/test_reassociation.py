@@ -13,7 +13,7 @@ from twinslam.compare.runner import FrontEnd, run
 from twinslam.frontend.association import Association, KnownPolicy, LandmarkBelief
 from twinslam.frontend.errors import ConfigError
 from twinslam.frontend.types import Decision, Observations
-from twinslam.graph.reassociation import HeldObservation, place
+from twinslam.graph.reassociation import HeldObservation, place, unmatch
 from twinslam.graph.slam import GraphConfig, GraphSlam
 from twinslam.sim.run import simulate
 
@@ -75,6 +75,87 @@ def test_a_held_observation_goes_to_the_one_landmark_it_fits() -> None:
         held, values, marginals, [0, 1, 2], claimed, gate_d2=16.0, margin_d2=1e6, pre_gate_m=2.0
     )
     assert strict == {0: 2}
+
+
+def test_a_match_is_taken_out_unless_its_own_landmark_fits_best_by_the_margin() -> None:
+    values, marginals = _solved()
+    matches = [
+        (_held(0, 1, MARKS[2]), 2),  # its own landmark, alone: kept
+        (_held(1, 0, MARKS[0]), 0),  # its own landmark, the neighbour 10 sigma off: kept
+        (_held(2, 0, MARKS[0]), 1),  # the neighbour fits better: out
+        (_held(3, 0, np.array([3.0, 0.075])), 0),  # halfway between the two: out
+        (_held(4, 0, np.array([6.0, 6.0])), 2),  # its landmark far beyond the gate: out
+    ]
+    gates = {"gate_d2": 16.0, "margin_d2": 4.0, "pre_gate_m": 2.0}
+    out = unmatch(matches, values, marginals, [0, 1, 2], **gates)
+    assert out == [2, 3, 4]
+
+
+class EveryTenthFrameWrong:
+    """Association by the simulator's ids, except that in every tenth frame the first
+    observation of a mapped landmark is matched to the next mapped landmark not seen in that
+    frame: wrong matches the policy made online."""
+
+    name = "scripted"
+
+    def __init__(self) -> None:
+        self.frames = 0
+        self.wrong: set[tuple[int, int]] = set()
+
+    def associate(self, observations: Observations, belief: LandmarkBelief) -> list[Association]:
+        assert observations.ids is not None
+        self.frames += 1
+        mapped = sorted(set(belief.landmark_ids.tolist()))
+        ids = observations.ids.tolist()
+        out = []
+        for i, k in enumerate(ids):
+            if k not in mapped:
+                out.append(Association(i, Decision.NEW, k))
+                continue
+            lid = k
+            if self.frames % 10 == 0 and i == 0:
+                other = mapped[(mapped.index(k) + 1) % len(mapped)]
+                if other not in ids:
+                    lid = other
+                    self.wrong.add((observations.stamp_ns, i))
+            out.append(Association(i, Decision.MATCHED, lid))
+        return out
+
+
+def test_the_smoother_takes_out_the_wrong_matches() -> None:
+    rec = simulate("landmark_field", seed=3, duration_s=60.0)
+    assert rec.true_landmarks is not None
+    truth = {
+        int(i): p for i, p in zip(rec.true_landmarks.ids, rec.true_landmarks.positions, strict=True)
+    }
+
+    def graph(recheck: bool) -> tuple[GraphSlam, EveryTenthFrameWrong]:
+        policy = EveryTenthFrameWrong()
+        slam = GraphSlam(
+            GraphConfig(batch_reassociation_gate_d2=16.0, batch_recheck_matches=recheck),
+            initial_pose=rec.initial_pose,
+            initial_cov=np.eye(3) * 1e-8,
+            policy=policy,  # type: ignore[arg-type]
+        )
+        return slam, policy
+
+    on, policy = graph(True)
+    result = run(rec, FrontEnd(rec, sensor="fake"), [on], progress=False)
+    smoothed = result.estimators["graph_batch"]
+    out = {(stamp, index) for stamp, index, _ in smoothed.unmatched}
+    assert len(policy.wrong) >= 5
+    assert policy.wrong <= out  # every wrong match is taken out
+    assert smoothed.extra["unmatched"] == len(out)
+    # right matches the distorted first solution made doubtful are placed again, each with
+    # its own landmark: what the smoother scores holds no wrong assignment
+    online = result.estimators["graph"].associations
+    assert len(smoothed.associations) == len(online) - len(out) + len(smoothed.reassociated)
+    assert all(t == lid for t, lid in smoothed.associations)
+    # and the map is better for it; off by default
+    off, _ = graph(False)
+    run(rec, FrontEnd(rec, sensor="fake"), [off], progress=False, batch=False)
+    assert off.batch().unmatched == ()
+    assert _map_error(on, truth) < _map_error(off, truth)
 
 
 class EveryThirdFrameRejected:
@@ -175,3 +256,5 @@ def test_config_errors_name_the_field() -> None:
         GraphConfig(batch_reassociation_margin_d2=float("nan"))
     with pytest.raises(ConfigError, match="batch_reassociation_rounds"):
         GraphConfig(batch_reassociation_rounds=0)
+    with pytest.raises(ConfigError, match="batch_recheck_matches"):
+        GraphConfig(batch_recheck_matches="yes")  # type: ignore[arg-type]

@@ -216,6 +216,14 @@ mrclam:
 # trickle (robot 2: 240 observations in the first round, 133 more in 20 more rounds, 139 s of
 # batch time) and moved robot 4 the wrong way (ATE 0.335 m, 91.7 % right, against 0.309 m and
 # 93.7 % with one round).  Not used with known association (the barcode names the landmark).
+# graph.batch_recheck_matches: the online matches get the same test at the first batch solution;
+# one whose own landmark is not the clear best there is taken out and held with the rejected
+# ones (graph/reassociation.py, "Matches judged again").  Not fitted: the gate and margin are the
+# re-association's.  Not chosen blind: a one-off diagnostic of robot 1 (graph + jcbb) found that
+# all 43 of its wrong online matches, and 228 of its 688 right ones, had a rival within the
+# margin at the solution; the same test then ran once on all five robots with the report's
+# back ends: graph + jcbb ATE 0.116 -> 0.111, 0.176 -> 0.143, 0.069 -> 0.070, 0.311 -> 0.280,
+# 0.319 -> 0.323 m; right 94.9 -> 99.4, 99.1 -> 99.4, 99.6 -> 99.7, 93.6 -> 94.5, 99.0 -> 99.5 %.
 # Otherwise the graph keeps its defaults (QR elimination, no robust kernel:
 # the association gates see the outliers; Huber or Cauchy at 3 sigma changed nothing on robot 3).
 mrclam_backends:
@@ -225,6 +233,7 @@ mrclam_backends:
     graph:
       batch_range_scale_std: 0.05
       batch_reassociation_gate_d2: 16.0
+      batch_recheck_matches: true
     keyframes:
       enabled: true
       max_distance_m: 0.05
