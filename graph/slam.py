@@ -599,16 +599,14 @@ class GraphSlam:
         claimed = {frame: set(js) for frame, js in self._claimed.items()}
         landmarks = list(range(len(self._landmark_ids)))
         unmatched: list[tuple[int, int, int]] = []
+        tests = {
+            "gate_d2": self.config.batch_reassociation_gate_d2,
+            "margin_d2": self.config.batch_reassociation_margin_d2,
+            "pre_gate_m": self.config.candidate_gate_m,
+        }
         if self._matches:
-            out = unmatch(
-                [(o, j) for o, j, _ in self._matches],
-                result,
-                marginals,
-                landmarks,
-                gate_d2=self.config.batch_reassociation_gate_d2,
-                margin_d2=self.config.batch_reassociation_margin_d2,
-                pre_gate_m=self.config.candidate_gate_m,
-            )
+            matches = [(o, j) for o, j, _ in self._matches]
+            out = unmatch(matches, result, marginals, landmarks, **tests)
             if out:
                 drop = {self._matches[m][2] for m in out}
                 kept = gtsam.NonlinearFactorGraph()
@@ -633,16 +631,7 @@ class GraphSlam:
         graph.push_back(given)  # shares the factors (a range-scaled CustomFactor has no clone)
         placed: list[tuple[int, int, int]] = []
         for _ in range(self.config.batch_reassociation_rounds):
-            chosen = place(
-                held,
-                result,
-                marginals,
-                landmarks,
-                claimed,
-                gate_d2=self.config.batch_reassociation_gate_d2,
-                margin_d2=self.config.batch_reassociation_margin_d2,
-                pre_gate_m=self.config.candidate_gate_m,
-            )
+            chosen = place(held, result, marginals, landmarks, claimed, **tests)
             if not chosen:
                 break
             for h, j in sorted(chosen.items()):

@@ -340,7 +340,7 @@ def test_mrclam_unknown_association_holds_up_on_every_robot(
 ) -> None:
     """The graph's batch solution with jcbb (barcodes ignored) against itself with known
     association, on all five robots, at the ground-truth stamps (measured: 15-17 landmarks,
-    93.6-99.6 % right, ATE 0.82-1.49x)."""
+    94.5-99.7 % right, ATE 0.82-1.39x)."""
     rows = {}
     for association in ("known", "jcbb"):
         out = tmp_path / association
