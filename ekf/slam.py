@@ -223,8 +223,10 @@ class EkfSlam:
         self._pbuf: FloatArray = np.zeros((dim, dim))
         self._x[:3] = initial_pose.as_array()
         self._pbuf[:3, :3] = 0.5 * (cov0 + cov0.T)
-        # FEJ's propagation and bookkeeping serve both; OC-EKF projects the current Jacobian
-        self._fej = self.config.jacobians != "current"
+        # FEJ's propagation serves FEJ and OC; the measurement Jacobian is FEJ's (at the first
+        # estimates) or OC's (the current one, projected; see EkfConfig.jacobians)
+        self._fej_propagation = self.config.jacobians != "current"
+        self._fej_jacobian = self.config.jacobians == "first_estimates"
         self._oc = self.config.jacobians == "observability_constrained"
         # first-estimates bookkeeping: every landmark's first estimate, and the robot position
         # as last propagated (before the updates at that stamp)
@@ -316,7 +318,7 @@ class EkfSlam:
         z, h_r, h_m = models.observe_many(x[:3], positions)
         if self._oc:  # the update's own Jacobians (see EkfConfig.jacobians)
             h_r, h_m = models.constrain_observability(h_r, h_m, self._lin_xy, self._first[:m])
-        elif self._fej:  # the update's own Jacobians (z stays at the current estimate)
+        elif self._fej_jacobian:  # the update's own Jacobians (z stays at the current estimate)
             lin = np.array([self._lin_xy[0], self._lin_xy[1], x[2]])
             _, h_r, h_m = models.observe_many(lin, self._first[:m])
         p_rr = self._robot_cov()
@@ -392,7 +394,7 @@ class EkfSlam:
         n = self.dim
         p = self._pbuf
         new, f_x, f_u = models.motion(self._x[:3], delta)
-        if self._fej:
+        if self._fej_propagation:
             f_x[0, 2] = -(float(new[1]) - float(self._lin_xy[1]))
             f_x[1, 2] = float(new[0]) - float(self._lin_xy[0])
             self._lin_xy = new[:2].copy()
@@ -618,7 +620,7 @@ class EkfSlam:
         q = max(dx * dx + dy * dy, models.MIN_SQUARED_RANGE_M2)
         r = math.sqrt(q)
         hx, hy, hq, hr = dx, dy, q, r
-        if self._fej and not self._oc:  # Jacobian at the first estimates (see EkfConfig.jacobians)
+        if self._fej_jacobian:  # Jacobian at the first estimates (see EkfConfig.jacobians)
             hx = float(self._first[j, 0]) - float(self._lin_xy[0])
             hy = float(self._first[j, 1]) - float(self._lin_xy[1])
             hq = max(hx * hx + hy * hy, models.MIN_SQUARED_RANGE_M2)
@@ -629,7 +631,9 @@ class EkfSlam:
                 [hy / hq, -hx / hq, -1.0, -hy / hq, hx / hq],
             ]
         )
-        if self._oc:  # models.constrain_observability for one landmark, in closed form
+        # models.constrain_observability for one landmark, in closed form: 3 us a call against
+        # the array function's 16 us, once per matched observation
+        if self._oc:
             ex = float(self._first[j, 0]) - float(self._lin_xy[0])
             ey = float(self._first[j, 1]) - float(self._lin_xy[1])
             norm = 1.0 + 0.5 * (ex * ex + ey * ey)

@@ -399,12 +399,11 @@ class GraphSlam:
         if graph.size() > 0:
             self._apply(graph, values, created, new_keyframe, pose_key, stamp)
         if self._holds(associations):
+            frame = self._hold(obs, outcomes, pose_key)
             if self.config.batch_recheck_matches:
                 base = self._graph.size() - graph.size()  # _commit appended them in order
-                frame = len(self._claimed)
                 for i, j, t in matched_at:
                     self._matches.append((self._observation(obs, i, frame, pose_key), j, base + t))
-            self._hold(obs, outcomes, pose_key)
         self._advance_to(obs.stamp_ns)
         return UpdateReport(obs.stamp_ns, tuple(outcomes))
 
@@ -416,8 +415,9 @@ class GraphSlam:
             and self._policy.name != "known"
         )
 
-    def _hold(self, obs: Observations, outcomes: list[ObservationOutcome], pose_key: int) -> None:
-        """Keep this frame's rejected observations and the landmarks it observed."""
+    def _hold(self, obs: Observations, outcomes: list[ObservationOutcome], pose_key: int) -> int:
+        """Keep this frame's rejected observations and the landmarks it observed; returns the
+        frame's number."""
         frame = len(self._claimed)
         self._claimed[frame] = {
             self._landmark_index[o.landmark_id]
@@ -427,6 +427,7 @@ class GraphSlam:
         for o in outcomes:
             if o.decision is Decision.REJECTED:
                 self._held.append(self._observation(obs, o.index, frame, pose_key))
+        return frame
 
     @staticmethod
     def _observation(obs: Observations, i: int, frame: int, pose_key: int) -> HeldObservation:
@@ -608,16 +609,14 @@ class GraphSlam:
             matches = [(o, j) for o, j, _ in self._matches]
             out = unmatch(matches, result, marginals, landmarks, **tests)
             if out:
+                # factor f of _graph is factor f of graph (with_range_scale keeps the order and
+                # appends the scale prior), so the range-scaled factors are shared, not rebuilt
+                assert graph.size() == self._graph.size() + int(calibrate)
                 drop = {self._matches[m][2] for m in out}
-                kept = gtsam.NonlinearFactorGraph()
-                for f in range(self._graph.size()):
+                given, graph = graph, gtsam.NonlinearFactorGraph()
+                for f in range(given.size()):
                     if f not in drop:
-                        kept.push_back(self._graph.at(f))
-                if calibrate:
-                    std = self.config.batch_range_scale_std
-                    graph, _ = with_range_scale(kept, gtsam.Values(), std)
-                else:
-                    graph = kept
+                        graph.push_back(given.at(f))
                 for m in out:
                     o, j, _ = self._matches[m]
                     claimed[o.frame].discard(j)
