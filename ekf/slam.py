@@ -91,7 +91,9 @@ class EkfConfig:
       designing consistent EKF SLAM estimators", IJRR 29(5), 2010): each landmark's measurement
       Jacobian is evaluated at the landmark's *first* estimate and the robot's propagated
       (pre-update) position, and the propagation Jacobian uses the difference of propagated
-      positions, ``F_x[:2, 2] = J (p_{k+1|k} - p_{k|k-1})``.  The textbook EKF linearises the
+      positions, ``F_x[:2, 2] = J (p_{k+1|k} - p_{k|k-1})``; a new landmark's initialisation
+      Jacobian takes its heading column at the propagated position too (see
+      :meth:`EkfSlam._add_landmark`).  The textbook EKF linearises the
       same landmark at different points over time and so gains information along directions
       no range-bearing measurement observes -- a rotation and translation of the whole map --
       and its heading variance shrinks below anything the data supports (over-confident after a
@@ -804,6 +806,17 @@ class EkfSlam:
         mean, g_r, g_z = models.inverse_observe(
             x[:3], float(obs.range_m[i]), float(obs.bearing_rad[i])
         )
+        if self._fej_propagation:
+            # G_r's heading column at FEJ's linearisation point, J (m - p_{k|k-1}), not at the
+            # updated position p_{k|k}: a rotation of everything about the origin moves the
+            # robot by J p_{k|k-1} (as the FEJ Jacobians see it) and must move the new landmark
+            # by J m, which needs G_r [J p_{k|k-1}; 1] = J m.  The two points differ when a match
+            # of the same frame moved the robot (matches are applied first); at p_{k|k} the new
+            # landmark's cross-covariance would claim knowledge of the map's global heading that
+            # the next observation of it then turns into a jump (MR.CLAM robot 1, 3 m uncertain
+            # after a long stretch without landmarks: 0.8 m on an observation with d2 0.3).
+            g_r[0, 2] = -(float(mean[1]) - float(self._lin_xy[1]))
+            g_r[1, 2] = float(mean[0]) - float(self._lin_xy[0])
         x[n : n + 2] = mean
         self._first[len(self._ids)] = mean
         if self.config.landmark_init == "inverse":

@@ -1052,6 +1052,30 @@ def test_first_estimates_jacobians_keep_the_unobservable_heading_uncertainty() -
         assert error[constrained] <= max(1.5 * error["current"], 0.02), error
 
 
+@pytest.mark.parametrize("jacobians", ["first_estimates", "observability_constrained"])
+def test_a_landmark_created_after_a_match_says_nothing_about_the_global_heading(
+    jacobians: str,
+) -> None:
+    """A frame whose match moves the robot a long way (here 0.44 m after an uncertain step),
+    then creates a landmark from the moved pose: observed again right after, the new landmark
+    can tell the filter about the short step between the two frames, not about the map's
+    global heading.  The FEJ and OC filters keep the heading variance (it was 3x smaller when
+    the initialisation Jacobian was taken at the updated position: a linearisation that no
+    longer hides the global rotation, EkfConfig.jacobians)."""
+    ekf = make_ekf(config=EkfConfig(jacobians=jacobians), cov0=1e-3)  # type: ignore[arg-type]
+    ekf.update(_obs([2.0], [0.5], [1]))
+    step = Pose2(1.0, 0.0, 0.0)
+    ekf.predict(_step(100_000_000, step, step, cov=np.diag([0.25, 0.25, 0.09])))
+    before = ekf.pose()
+    ekf.update(_obs([1.6, 2.5], [1.2, -0.6], [1, 2], stamp_ns=100_000_000))  # 1 matched, 2 new
+    assert ekf.pose().distance_to(before) > 0.4
+    heading_var = ekf.covariance[2, 2]
+    short = Pose2(0.1, 0.0, 0.0)
+    ekf.predict(_step(200_000_000, short, step @ short))
+    ekf.update(_obs([2.45], [-0.62], [2], stamp_ns=200_000_000))
+    assert ekf.covariance[2, 2] >= heading_var
+
+
 @pytest.mark.slow
 def test_simulated_pose_nees_over_40_long_landmark_field_runs() -> None:
     mean, lo, hi = _sim_nees_interval("landmark_field", range(40), 120.0)
