@@ -364,6 +364,9 @@ class EstimatorRun:
     #: ``(stamp_ns, observation index, landmark id)`` of the online matches the batch smoother
     #: took out (``graph_batch`` with ``batch_recheck_matches`` only)
     unmatched: tuple[tuple[int, int, int], ...] = ()
+    #: rejected observations the EKF used in a Gaussian-sum update (``ekf.ambiguous =
+    #: "mixture"``); they stay rejected in ``reports`` and in association scoring
+    mixture_updates: int = 0
 
     @property
     def ok(self) -> bool:
@@ -699,6 +702,7 @@ def run(
             rejected_updates=tuple(slot.rejected),
             headings=tuple(slot.headings),
             associations=tuple(slot.associations),
+            mixture_updates=int(getattr(slot.backend, "mixture_updates", 0)),
         )
     if batch and graph_slot is not None and hasattr(graph_slot.backend, "batch"):
         smoothed = _run_batch(graph_slot.backend)

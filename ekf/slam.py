@@ -41,7 +41,12 @@ from numpy.lib.stride_tricks import as_strided
 from twinslam.ekf import models
 from twinslam.ekf._blas import downdate_lower
 from twinslam.ekf.errors import EkfError, EkfInputError
-from twinslam.frontend.association import Association, AssociationPolicy, LandmarkBelief
+from twinslam.frontend.association import (
+    Association,
+    AssociationPolicy,
+    LandmarkBelief,
+    innovations,
+)
 from twinslam.frontend.errors import ConfigError
 from twinslam.frontend.lines import HeadingObservation
 from twinslam.frontend.se2 import Pose2, wrap_angle, wrap_angles
@@ -111,6 +116,23 @@ class EkfConfig:
       is believed to be (a landmark first seen under a heading error of 20 degrees, observed
       again from 2 m), the OC-EKF as close to it as the constraint allows.  One
       linearisation, like FEJ.
+    - ``ambiguous``: what the filter does with an observation its (unknown-association) policy
+      rejected because it could not tell neighbouring landmarks apart.  ``"reject"`` (default):
+      nothing, as the policy said.  ``"mixture"``: the Gaussian-sum update (Alspach & Sorenson,
+      IEEE TAC 17(4), 1972; the collapse is the one of the probabilistic data association
+      filter, Bar-Shalom, Daum & Huang, IEEE CSM 29(6), 2009): one EKF update per candidate
+      landmark, weighted by its likelihood ``N(y_j; 0, S_j)``, collapsed into one Gaussian by
+      moment matching (the mean of the updated means; the mean of the updated covariances plus
+      the spread of the means).  The candidates are the landmarks no other observation of the
+      frame took with ``d2 < ambiguous_gate_d2`` on the belief the policy decided the frame on;
+      the update is made only when there are at
+      least two, all within ``ambiguous_radius_m`` of the likeliest, and the gate reaches no
+      farther than ``ambiguous_max_extent_m`` from it (``sqrt(gate * max(S_rr, r^2 S_bb))`` of
+      the likeliest candidate's ``S``): a wider gate could hold a landmark the map does not
+      have, whose observation the mixture would then give to the wrong cluster.  Only with the
+      filter's own unknown-association policy (with known association a rejected observation is
+      a misread id).  :attr:`EkfSlam.mixture_updates` counts them; the update report keeps the
+      policy's ``REJECTED``.  One linearisation per candidate: not with ``iterations > 1``.
     """
 
     landmark_init: Literal["inverse", "placeholder"] = "inverse"
@@ -120,6 +142,10 @@ class EkfConfig:
     iterations: int = 1
     iteration_tol: float = 1e-6
     jacobians: Literal["current", "first_estimates", "observability_constrained"] = "current"
+    ambiguous: Literal["reject", "mixture"] = "reject"
+    ambiguous_gate_d2: float = 16.0
+    ambiguous_radius_m: float = 0.5
+    ambiguous_max_extent_m: float = math.inf
 
     def __post_init__(self) -> None:
         if self.landmark_init not in ("inverse", "placeholder"):
@@ -148,6 +174,26 @@ class EkfConfig:
             raise ConfigError(
                 f"ekf.jacobians = {self.jacobians!r} linearises once per update; it cannot be "
                 f"combined with ekf.iterations = {self.iterations} (use 1)"
+            )
+        if self.ambiguous not in ("reject", "mixture"):
+            raise ConfigError(
+                f"ekf.ambiguous must be 'reject' or 'mixture', got {self.ambiguous!r}"
+            )
+        if self.ambiguous == "mixture" and self.iterations > 1:
+            raise ConfigError(
+                "ekf.ambiguous = 'mixture' updates once per candidate landmark; it cannot be "
+                f"combined with ekf.iterations = {self.iterations} (use 1)"
+            )
+        gate = self.ambiguous_gate_d2
+        if not (math.isfinite(gate) and gate > 0):
+            raise ConfigError(f"ekf.ambiguous_gate_d2 must be positive, got {gate!r}")
+        radius = self.ambiguous_radius_m
+        if not (math.isfinite(radius) and radius >= 0):
+            raise ConfigError(f"ekf.ambiguous_radius_m must be >= 0, got {radius!r}")
+        extent = self.ambiguous_max_extent_m
+        if math.isnan(extent) or extent <= 0:
+            raise ConfigError(
+                f"ekf.ambiguous_max_extent_m must be positive (or .inf), got {extent!r}"
             )
 
 
@@ -241,6 +287,7 @@ class EkfSlam:
         self._stamp_ns: int | None = None
         self._trajectory: list[TrajectoryPoint] = []
         self._version = 0
+        self._mixture_updates = 0
 
     # ----------------------------------------------------------------------------------------
     # read-only views
@@ -249,6 +296,12 @@ class EkfSlam:
     @property
     def landmark_count(self) -> int:
         return len(self._ids)
+
+    @property
+    def mixture_updates(self) -> int:
+        """Rejected observations the filter used in a Gaussian-sum update so far
+        (``EkfConfig.ambiguous = "mixture"``)."""
+        return self._mixture_updates
 
     @property
     def dim(self) -> int:
@@ -421,8 +474,11 @@ class EkfSlam:
         """
         self._check_observations(observations)
         self._check_time(observations.stamp_ns, "observations")
+        own_unknown = associations is None and self._policy.name != "known"
+        prior: LandmarkBelief | None = None
         if associations is None:
-            associations = self._policy.associate(observations, self.belief())
+            prior = self.belief()
+            associations = self._policy.associate(observations, prior)
         plan = self._check_associations(observations, associations)
 
         outcomes: list[ObservationOutcome] = []
@@ -439,6 +495,11 @@ class EkfSlam:
             outcomes.append(ObservationOutcome(a.index, Decision.MATCHED, a.landmark_id, y, s, d2))
         for a in new:
             outcomes.append(self._add_landmark(observations, a))
+        if self.config.ambiguous == "mixture" and own_unknown and prior is not None:
+            taken = {o.landmark_id for o in outcomes if o.decision is not Decision.REJECTED}
+            for o in list(outcomes):
+                if o.decision is Decision.REJECTED:
+                    self._update_mixture(observations, o.index, prior, taken)
         outcomes.sort(key=lambda o: o.index)
 
         self._stamp_ns = observations.stamp_ns
@@ -675,6 +736,67 @@ class EkfSlam:
         x[2] = wrap_angle(float(x[2]))
         downdate_lower(p, w)  # P -= W W^T in place, lower triangle
         return y, s, v0 * v0 + v1 * v1
+
+    def _update_mixture(
+        self, obs: Observations, i: int, prior: LandmarkBelief, taken: set[int | None]
+    ) -> bool:
+        """The Gaussian-sum update of rejected observation ``i`` over its candidate landmarks
+        (``EkfConfig.ambiguous = "mixture"``; the conditions are there); ``True`` if made.
+
+        The candidates are judged on ``prior``, the belief the policy judged the frame on (its
+        innovations are already computed); the updates start from the current state.
+
+        Written here: GTSAM has no filter, and the collapse is a few lines of numpy.  Each
+        candidate's update is :meth:`_update_one` from the same prior; the weights are the
+        candidates' likelihoods at the prior, ``exp(-d2_j / 2) / sqrt(det S_j)``, and the
+        collapse is ``x = sum w_j x_j``, ``P = sum w_j (P_j + (x_j - x)(x_j - x)^T)`` (heading
+        differences wrapped).  ``P`` is combined on the stored lower triangles.
+        """
+        cfg = self.config
+        if len(prior) < 2:
+            return False
+        inn = innovations(obs, prior)
+        d2 = inn.d2[i]
+        ids = prior.landmark_ids
+        gated = np.flatnonzero(d2 < cfg.ambiguous_gate_d2)
+        cands = [int(j) for j in gated if int(ids[j]) not in taken]
+        if len(cands) < 2:
+            return False
+        best = min(cands, key=lambda j: float(d2[j]))
+        spread = prior.positions[cands] - prior.positions[best]
+        if float(np.max(np.hypot(spread[:, 0], spread[:, 1]))) > cfg.ambiguous_radius_m:
+            return False
+        s_best = inn.s[i, best]
+        r = float(obs.range_m[i])
+        reach = math.sqrt(cfg.ambiguous_gate_d2 * max(float(s_best[0, 0]), r * r * s_best[1, 1]))
+        if reach > cfg.ambiguous_max_extent_m:
+            return False
+        n = self.dim
+        x0 = self._x[:n].copy()
+        p0 = self._pbuf[:n, :n].copy()
+        means = np.empty((len(cands), n))
+        covs = np.empty((len(cands), n, n))
+        loglik = np.empty(len(cands))
+        for k, j in enumerate(cands):
+            self._x[:n] = x0
+            self._pbuf[:n, :n] = p0
+            _, s, d2_j = self._update_one(j, obs, i)
+            means[k] = self._x[:n]
+            covs[k] = self._pbuf[:n, :n]
+            det = float(s[0, 0] * s[1, 1] - s[0, 1] * s[1, 0])
+            loglik[k] = -0.5 * d2_j - 0.5 * math.log(det)
+        w = np.exp(loglik - loglik.max())
+        w /= w.sum()
+        dev = means - means[0]
+        dev[:, 2] = wrap_angles(dev[:, 2])
+        shift = w @ dev
+        dev -= shift
+        self._x[:n] = means[0] + shift
+        self._x[2] = wrap_angle(float(self._x[2]))
+        self._pbuf[:n, :n] = np.einsum("k,kij->ij", w, covs) + (w[:, None] * dev).T @ dev
+        self._mixture_updates += 1
+        self._version += 1
+        return True
 
     def _columns(self, cols: Sequence[int]) -> FloatArray:
         """Full columns ``P[:, cols]`` (``(n, c)``) read from the stored lower triangle."""

@@ -5,6 +5,7 @@ acceptance runs on the simulator (fake sensor with known ids, lidar with unknown
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
@@ -629,6 +630,127 @@ def test_config_rejects_bad_values() -> None:
         EkfConfig(jacobians="first_estimates", iterations=3)
     with pytest.raises(ConfigError, match="observability_constrained"):
         EkfConfig(jacobians="observability_constrained", iterations=2)
+
+
+def test_config_rejects_bad_ambiguous_update_values() -> None:
+    with pytest.raises(ConfigError, match=r"ekf\.ambiguous must be"):
+        EkfConfig(ambiguous="average")  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="iterations"):
+        EkfConfig(ambiguous="mixture", iterations=2)
+    with pytest.raises(ConfigError, match="ambiguous_gate_d2"):
+        EkfConfig(ambiguous_gate_d2=0.0)
+    with pytest.raises(ConfigError, match="ambiguous_radius_m"):
+        EkfConfig(ambiguous_radius_m=-0.1)
+    for extent in (0.0, math.nan):
+        with pytest.raises(ConfigError, match="ambiguous_max_extent_m"):
+            EkfConfig(ambiguous_max_extent_m=extent)
+
+
+# --------------------------------------------------------------------------------------------
+# the Gaussian-sum update of ambiguous observations (EkfConfig.ambiguous = "mixture")
+# --------------------------------------------------------------------------------------------
+
+
+class _Scripted:
+    """A policy that gives the decisions it is handed, one list per call."""
+
+    def __init__(self, name: str, *calls: list[Association]) -> None:
+        self.name = name
+        self._calls = list(calls)
+
+    def associate(self, observations: Observations, belief: object) -> list[Association]:
+        return self._calls.pop(0)
+
+
+_PAIR_OBS = _obs([3.0, 3.0], [0.034, -0.034], [1, 2])  # two landmarks 0.2 m apart, 3 m ahead
+_PAIR_NEW = [Association(0, Decision.NEW, 1), Association(1, Decision.NEW, 2)]
+
+
+def _pair_filter(config: EkfConfig, name: str, second: list[Association]) -> EkfSlam:
+    """Two landmarks 0.2 m apart mapped from the start, then an uncertain step forward; the
+    policy's next decisions are ``second``."""
+    ekf = EkfSlam(
+        config,
+        initial_pose=Pose2(0.0, 0.0, 0.0),
+        initial_cov=1e-4 * np.eye(3),
+        policy=_Scripted(name, _PAIR_NEW, second),  # type: ignore[arg-type]
+    )
+    ekf.update(_PAIR_OBS)
+    step = Pose2(0.5, 0.0, 0.0)
+    ekf.predict(_step(100_000_000, step, step, cov=np.diag([4e-3, 4e-3, 4e-4])))
+    return ekf
+
+
+_BETWEEN = _obs([2.52], [0.012], [2], stamp_ns=100_000_000)  # one of the two; which, unclear
+
+
+def test_mixture_update_is_the_moment_matched_sum_of_the_candidates_updates() -> None:
+    """An observation the policy rejected between two landmarks 0.2 m apart: the filter's
+    state and covariance are the likelihood-weighted collapse of the two updates it would have
+    made with either landmark, computed here from two copies given the match explicitly."""
+    config = EkfConfig(ambiguous="mixture")
+    ekf = _pair_filter(config, "scripted", [Association(0, Decision.REJECTED, None)])
+    means, covs, loglik = [], [], []
+    for landmark in (1, 2):
+        twin = copy.deepcopy(ekf)
+        (out,) = twin.update(_BETWEEN, [Association(0, Decision.MATCHED, landmark)]).outcomes
+        assert out.mahalanobis_sq is not None
+        assert out.innovation_cov is not None
+        assert out.mahalanobis_sq < 16.0
+        means.append(twin.state)
+        covs.append(twin.covariance)
+        loglik.append(-0.5 * out.mahalanobis_sq - 0.5 * np.log(np.linalg.det(out.innovation_cov)))
+    w = np.exp(np.array(loglik) - max(loglik))
+    w /= w.sum()
+    assert 0.05 < w[0] < 0.95  # a real mixture, not one candidate
+    diff = np.array(means) - means[0]
+    diff[:, 2] = wrap_angles(diff[:, 2])
+    mean = means[0] + w @ diff
+    dev = diff - w @ diff
+    cov = sum(wk * (ck + np.outer(dk, dk)) for wk, ck, dk in zip(w, covs, dev, strict=True))
+
+    report = ekf.update(_BETWEEN)
+    assert [o.decision for o in report.outcomes] == [Decision.REJECTED]
+    assert ekf.mixture_updates == 1
+    np.testing.assert_allclose(ekf.state, mean, atol=1e-12)
+    np.testing.assert_allclose(ekf.covariance, cov, atol=1e-14)
+    np.linalg.cholesky(ekf.covariance)
+
+
+@pytest.mark.parametrize(
+    ("case", "config", "policy_name"),
+    [
+        ("off by default", EkfConfig(), "scripted"),
+        ("known association: a rejected id is a misread", EkfConfig(ambiguous="mixture"), "known"),
+        ("candidates farther apart", EkfConfig(ambiguous="mixture", ambiguous_radius_m=0.1), ""),
+        ("gate reaches too far", EkfConfig(ambiguous="mixture", ambiguous_max_extent_m=0.05), ""),
+        ("one candidate", EkfConfig(ambiguous="mixture", ambiguous_gate_d2=0.5), ""),
+    ],
+)
+def test_mixture_update_is_not_made_outside_its_conditions(
+    case: str, config: EkfConfig, policy_name: str
+) -> None:
+    ekf = _pair_filter(config, policy_name or "scripted", [Association(0, Decision.REJECTED, None)])
+    before = _snapshot(ekf)
+    ekf.update(_BETWEEN)
+    after = _snapshot(ekf)
+    assert ekf.mixture_updates == 0, case
+    assert np.array_equal(before[0], after[0]), case
+    assert np.array_equal(before[1], after[1]), case
+
+
+def test_mixture_update_leaves_out_a_landmark_another_observation_took() -> None:
+    """Landmark 1 matched by one observation of the frame, landmark 2 the only candidate left
+    for the rejected one: no mixture; the filter is the one given the same decisions."""
+    frame = _obs([2.52, 2.52], [0.045, 0.012], [1, 2], stamp_ns=100_000_000)
+    decisions = [Association(0, Decision.MATCHED, 1), Association(1, Decision.REJECTED, None)]
+    ekf = _pair_filter(EkfConfig(ambiguous="mixture"), "scripted", decisions)
+    twin = copy.deepcopy(ekf)
+    twin.update(frame, decisions)
+    ekf.update(frame)
+    assert ekf.mixture_updates == 0
+    np.testing.assert_array_equal(ekf.state, twin.state)
+    np.testing.assert_array_equal(ekf.covariance, twin.covariance)
 
 
 # --------------------------------------------------------------------------------------------

@@ -193,6 +193,23 @@ mrclam:
 # robots with the report's back ends and the jcbb cost above: robot 4's jcbb run 0.875 ->
 # 0.537 m but its known-association run 0.485 -> 0.616 m; robot 1's jcbb run 0.477 m and 87.0 %
 # right with FEJ, 0.499 m and 93.8 % with OC; robots 2, 3 and 5 within 0.015 m.
+# ekf.ambiguous = mixture (EkfConfig.ambiguous): with unknown association the careful rule 1
+# rejects an observation it cannot tell between a cluster's neighbours (0.18-0.36 m apart, seen
+# from 4-6 m); the EKF has no smoother to place it later, so it updates with the
+# likelihood-weighted mixture of its updates with each neighbour, collapsed to one Gaussian.
+# Its gate and radius are rule 1's (match_gate_d2 16, ambiguity_radius_m 0.5).  The gate's reach
+# is bounded by careful.new_min_distance_m, 1.3 m, for the same reason: landmarks of different
+# clusters stand at least 1.72 m apart and the pose can be 0.42 m off, so an observation whose
+# gate reaches farther could be of a cluster the map does not have yet.  Not chosen blind: a
+# one-off diagnostic of robot 1 (EKF + jcbb) showed the filter holding back half its
+# observations (787 of 1534), and with known association on only the ones it kept it ended at
+# 2x its known-association ATE.  The mixture without a reach bound was run once on robots 1 and
+# 4 with the report's back ends: robot 1 0.32 -> 0.20 m, but robot 4 3.43 m and 31 landmarks
+# (1.5 m off after a long stretch without landmarks, it gave observations of a cluster not yet
+# mapped to one 6 m away); a 1.0 m bound gave 0.25 and 0.38 m, 1.5 m 0.21 m and 85.6 % right
+# on robot 1.  Then 1.3 m was derived as above and run once on all five robots:
+# jcbb ATE 0.32 -> 0.21, 0.35 -> 0.33, 0.19 -> 0.17, 0.60 -> 0.42, 0.33 -> 0.33 m.  The graph
+# does not use it (its batch smoother re-associates instead), nor does known association.
 # keyframes: the ~67 Hz odometry steps are composed into one predict per 100 ms (or 5 cm / 0.05
 # rad) and at every camera frame: exact in the mean, first order in the covariance (the EKF
 # predict's own linearisation); the EKF then predicts ~10 000 times a run instead of ~60 000.
@@ -230,6 +247,10 @@ mrclam_backends:
   ros__parameters:
     ekf:
       jacobians: observability_constrained
+      ambiguous: mixture
+      ambiguous_gate_d2: 16.0
+      ambiguous_radius_m: 0.5
+      ambiguous_max_extent_m: 1.3
     graph:
       batch_range_scale_std: 0.05
       batch_reassociation_gate_d2: 16.0
