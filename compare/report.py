@@ -180,7 +180,11 @@ def _estimator_dict(e: EstimatorEvaluation) -> dict[str, Any]:
         },
         "rejected_updates": len(e.run.rejected_updates) if e.run is not None else None,
         "heading_updates": len(e.run.headings) if e.run is not None else None,
-        "mixture_updates": e.run.mixture_updates if e.run is not None else None,
+        **(
+            {"mixture_updates": e.run.mixture_updates}
+            if e.run is not None and e.run.mixture_updates is not None
+            else {}
+        ),
         "runtime_s": e.run.runtime_s if e.run is not None else None,
         "query_s": e.run.query_s if e.run is not None else None,
         "error": e.error,

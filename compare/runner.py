@@ -365,8 +365,9 @@ class EstimatorRun:
     #: took out (``graph_batch`` with ``batch_recheck_matches`` only)
     unmatched: tuple[tuple[int, int, int], ...] = ()
     #: rejected observations the EKF used in a Gaussian-sum update (``ekf.ambiguous =
-    #: "mixture"``); they stay rejected in ``reports`` and in association scoring
-    mixture_updates: int = 0
+    #: "mixture"``; they stay rejected in ``reports`` and in association scoring); ``None``
+    #: for an estimator without that update
+    mixture_updates: int | None = None
 
     @property
     def ok(self) -> bool:
@@ -702,7 +703,7 @@ def run(
             rejected_updates=tuple(slot.rejected),
             headings=tuple(slot.headings),
             associations=tuple(slot.associations),
-            mixture_updates=int(getattr(slot.backend, "mixture_updates", 0)),
+            mixture_updates=getattr(slot.backend, "mixture_updates", None),
         )
     if batch and graph_slot is not None and hasattr(graph_slot.backend, "batch"):
         smoothed = _run_batch(graph_slot.backend)

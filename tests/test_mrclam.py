@@ -253,6 +253,11 @@ def test_shipped_parameters_load_typed() -> None:
     options = mrclam_backend_options()  # the EKF on this data: the OC-EKF
     assert options["ekf"].jacobians == "observability_constrained"
     assert options["ekf"].iterations == 1
+    # the EKF's mixture update of ambiguous observations reuses the association's own figures
+    assert options["ekf"].ambiguous == "mixture"
+    assert options["ekf"].ambiguous_gate_d2 == params.association.match_gate_d2
+    assert options["ekf"].ambiguous_radius_m == params.careful.ambiguity_radius_m
+    assert options["ekf"].ambiguous_max_extent_m == params.careful.new_min_distance_m
     assert options["graph"].batch_recheck_matches  # the smoother judges the matches again
     assert options["keyframes"].enabled  # ~67 Hz odometry composed to ~10 Hz predicts
     assert options["keyframes"].max_interval_s == pytest.approx(0.1)
