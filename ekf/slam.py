@@ -124,12 +124,12 @@ class EkfConfig:
       landmark, weighted by its likelihood ``N(y_j; 0, S_j)``, collapsed into one Gaussian by
       moment matching (the mean of the updated means; the mean of the updated covariances plus
       the spread of the means).  The candidates are the landmarks no other observation of the
-      frame took with ``d2 < ambiguous_gate_d2`` on the belief the policy decided the frame on;
-      the update is made only when there are at
-      least two, all within ``ambiguous_radius_m`` of the likeliest, and the gate reaches no
-      farther than ``ambiguous_max_extent_m`` from it (``sqrt(gate * max(S_rr, r^2 S_bb))`` of
-      the likeliest candidate's ``S``): a wider gate could hold a landmark the map does not
-      have, whose observation the mixture would then give to the wrong cluster.  Only with the
+      frame took with ``d2 < ambiguous_gate_d2`` on the belief the policy decided the frame on.
+      The update is made only when there are at least two, all within ``ambiguous_radius_m`` of
+      the likeliest, and the gate reaches no farther than ``ambiguous_max_extent_m`` from it
+      (``sqrt(gate * max(S_rr, r^2 S_bb))`` of the likeliest candidate's ``S``): a wider gate
+      could hold a landmark the map does not have, whose observation the mixture would then
+      give to the wrong cluster.  Only with the
       filter's own unknown-association policy (with known association a rejected observation is
       a misread id).  :attr:`EkfSlam.mixture_updates` counts them; the update report keeps the
       policy's ``REJECTED``.  One linearisation per candidate: not with ``iterations > 1``.
@@ -474,8 +474,7 @@ class EkfSlam:
         """
         self._check_observations(observations)
         self._check_time(observations.stamp_ns, "observations")
-        own_unknown = associations is None and self._policy.name != "known"
-        prior: LandmarkBelief | None = None
+        prior: LandmarkBelief | None = None  # the belief the filter's own policy decides on
         if associations is None:
             prior = self.belief()
             associations = self._policy.associate(observations, prior)
@@ -495,7 +494,8 @@ class EkfSlam:
             outcomes.append(ObservationOutcome(a.index, Decision.MATCHED, a.landmark_id, y, s, d2))
         for a in new:
             outcomes.append(self._add_landmark(observations, a))
-        if self.config.ambiguous == "mixture" and own_unknown and prior is not None:
+        mixture = self.config.ambiguous == "mixture" and self._policy.name != "known"
+        if mixture and prior is not None:
             taken = {o.landmark_id for o in outcomes if o.decision is not Decision.REJECTED}
             for o in list(outcomes):
                 if o.decision is Decision.REJECTED:
@@ -744,12 +744,14 @@ class EkfSlam:
         (``EkfConfig.ambiguous = "mixture"``; the conditions are there); ``True`` if made.
 
         The candidates are judged on ``prior``, the belief the policy judged the frame on (its
-        innovations are already computed); the updates start from the current state.
+        innovations are already computed; its landmark indices are the state's, new landmarks
+        being appended).  The updates start from the current state, after the frame's matches
+        and new landmarks.
 
         Written here: GTSAM has no filter, and the collapse is a few lines of numpy.  Each
-        candidate's update is :meth:`_update_one` from the same prior; the weights are the
-        candidates' likelihoods at the prior, ``exp(-d2_j / 2) / sqrt(det S_j)``, and the
-        collapse is ``x = sum w_j x_j``, ``P = sum w_j (P_j + (x_j - x)(x_j - x)^T)`` (heading
+        candidate's update is :meth:`_update_one` from that state; the weights are the
+        candidates' likelihoods there, ``exp(-d2_j / 2) / sqrt(det S_j)`` of those updates, and
+        the collapse is ``x = sum w_j x_j``, ``P = sum w_j (P_j + (x_j - x)(x_j - x)^T)`` (heading
         differences wrapped).  ``P`` is combined on the stored lower triangles.
         """
         cfg = self.config
