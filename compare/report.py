@@ -547,6 +547,7 @@ METRIC_ROWS: tuple[tuple[str, str], ...] = (
     ("nis_count", "matched observations"),
     ("decisions.new", "landmarks created (NEW)"),
     ("decisions.rejected", "observations rejected"),
+    ("mixture_updates", "rejected observations used in a mixture update"),
     ("association.right_fraction", "assignments to the right landmark [fraction]"),
     ("association.split_true_landmarks", "true landmarks mapped more than once"),
     ("rejected_updates", "updates refused by the back end"),

@@ -563,6 +563,10 @@ def test_the_pass_scores_every_assignment_against_the_true_ids(policy: str) -> N
         assert e["nees_median"] is not None
     # the graph's smoother keeps the graph's own assignments
     assert result.estimators["graph_batch"].associations == result.estimators["graph"].associations
+    # the EKF's count of mixture updates (none: its default rejects) is reported, the graph has
+    # no such update and no such key
+    assert ev.metrics()["estimators"]["ekf"]["mixture_updates"] == 0
+    assert "mixture_updates" not in ev.metrics()["estimators"]["graph"]
 
 
 def test_composed_step_covariance_is_the_jacobian_sandwich() -> None:
