@@ -107,7 +107,6 @@ def inverse_observe(
     return m, g_r, g_z
 
 
-
 def constrain_observability(
     h_r: FloatArray, h_m: FloatArray, robot_xy: FloatArray, landmarks: FloatArray
 ) -> tuple[FloatArray, FloatArray]:

@@ -129,10 +129,10 @@ class EkfConfig:
       the likeliest, and the gate reaches no farther than ``ambiguous_max_extent_m`` from it
       (``sqrt(gate * max(S_rr, r^2 S_bb))`` of the likeliest candidate's ``S``): a wider gate
       could hold a landmark the map does not have, whose observation the mixture would then
-      give to the wrong cluster.  Only with the
-      filter's own unknown-association policy (with known association a rejected observation is
-      a misread id).  :attr:`EkfSlam.mixture_updates` counts them; the update report keeps the
-      policy's ``REJECTED``.  One linearisation per candidate: not with ``iterations > 1``.
+      give to the wrong cluster.  Only with the filter's own unknown-association policy (with
+      known association a rejected observation is a misread id).
+      :attr:`EkfSlam.mixture_updates` counts them; the update report keeps the policy's
+      ``REJECTED``.  One linearisation per candidate: not with ``iterations > 1``.
     """
 
     landmark_init: Literal["inverse", "placeholder"] = "inverse"
@@ -276,6 +276,8 @@ class EkfSlam:
         self._fej_propagation = self.config.jacobians != "current"
         self._fej_jacobian = self.config.jacobians == "first_estimates"
         self._oc = self.config.jacobians == "observability_constrained"
+        # the mixture update serves the filter's own unknown-association policy only
+        self._mixture = self.config.ambiguous == "mixture" and policy.name != "known"
         # first-estimates bookkeeping: every landmark's first estimate, and the robot position
         # as last propagated (before the updates at that stamp)
         self._first: FloatArray = np.zeros((self._cap, 2))
@@ -494,10 +496,9 @@ class EkfSlam:
             outcomes.append(ObservationOutcome(a.index, Decision.MATCHED, a.landmark_id, y, s, d2))
         for a in new:
             outcomes.append(self._add_landmark(observations, a))
-        mixture = self.config.ambiguous == "mixture" and self._policy.name != "known"
-        if mixture and prior is not None:
+        if self._mixture and prior is not None:
             taken = {o.landmark_id for o in outcomes if o.decision is not Decision.REJECTED}
-            for o in list(outcomes):
+            for o in outcomes:
                 if o.decision is Decision.REJECTED:
                     self._update_mixture(observations, o.index, prior, taken)
         outcomes.sort(key=lambda o: o.index)
@@ -755,8 +756,6 @@ class EkfSlam:
         differences wrapped).  ``P`` is combined on the stored lower triangles.
         """
         cfg = self.config
-        if len(prior) < 2:
-            return False
         inn = innovations(obs, prior)
         d2 = inn.d2[i]
         ids = prior.landmark_ids
@@ -938,7 +937,7 @@ class EkfSlam:
             # of the same frame moved the robot (matches are applied first); at p_{k|k} the new
             # landmark's cross-covariance would claim knowledge of the map's global heading that
             # the next observation of it then turns into a jump (MR.CLAM robot 1, 3 m uncertain
-            # after a long stretch without landmarks: 0.8 m on an observation with d2 0.3).
+            # after a long stretch without landmarks: error 0.28 -> 1.04 m on one with d2 0.3).
             g_r[0, 2] = -(float(mean[1]) - float(self._lin_xy[1]))
             g_r[1, 2] = float(mean[0]) - float(self._lin_xy[0])
         x[n : n + 2] = mean

@@ -63,23 +63,30 @@ class HeldObservation:
     cov: FloatArray  #: (range, bearing) covariance
 
 
+@dataclass(frozen=True)
+class FitCriteria:
+    """The module docstring's test: match gate, margin over every other landmark, and the
+    Euclidean pre-gate of the candidates (metres)."""
+
+    gate_d2: float
+    margin_d2: float
+    pre_gate_m: float
+
+
 def place(
     held: list[HeldObservation],
     values: gtsam.Values,
     marginals: gtsam.Marginals,
     landmarks: list[int],
     claimed: Mapping[int, Set[int]],
-    *,
-    gate_d2: float,
-    margin_d2: float,
-    pre_gate_m: float,
+    criteria: FitCriteria,
 ) -> dict[int, int]:
     """One round of the module docstring's test: ``{position in held: landmark index}``.
 
     ``landmarks`` are the landmark indices ``j`` (variables ``L(j)``) that may take
     observations; ``claimed[frame]`` the landmark indices already observed in that frame.
     """
-    best = _fits(held, values, marginals, landmarks, gate_d2, margin_d2, pre_gate_m)
+    best = _fits(held, values, marginals, landmarks, criteria)
     # one observation per landmark and frame: a landmark the frame already saw is taken, and
     # of two held observations of one frame wanting one landmark the closer gets it
     placed: dict[int, int] = {}
@@ -101,17 +108,14 @@ def unmatch(
     values: gtsam.Values,
     marginals: gtsam.Marginals,
     landmarks: list[int],
-    *,
-    gate_d2: float,
-    margin_d2: float,
-    pre_gate_m: float,
+    criteria: FitCriteria,
 ) -> list[int]:
     """The positions in ``matches`` (observation, its landmark index) whose observation does not
     pass the module docstring's test for its own landmark at this solution ("Matches judged
     again"): another landmark fits within the margin, or better, or its own is beyond the
     gate."""
     seen = [o for o, _ in matches]
-    fits = _fits(seen, values, marginals, landmarks, gate_d2, margin_d2, pre_gate_m)
+    fits = _fits(seen, values, marginals, landmarks, criteria)
     return [m for m, (_, j) in enumerate(matches) if fits.get(m, (0.0, -1))[1] != j]
 
 
@@ -120,9 +124,7 @@ def _fits(
     values: gtsam.Values,
     marginals: gtsam.Marginals,
     landmarks: list[int],
-    gate_d2: float,
-    margin_d2: float,
-    pre_gate_m: float,
+    criteria: FitCriteria,
 ) -> dict[int, tuple[float, int]]:
     """``{position: (d2, landmark index)}`` of the observations whose best landmark is within
     the gate and beats every other by the margin."""
@@ -135,7 +137,7 @@ def _fits(
         seen = pose.apply(
             np.array([obs.range_m * np.cos(obs.bearing_rad), obs.range_m * np.sin(obs.bearing_rad)])
         )
-        near = np.flatnonzero(np.hypot(*(points - seen).T) <= pre_gate_m)
+        near = np.flatnonzero(np.hypot(*(points - seen).T) <= criteria.pre_gate_m)
         if len(near) == 0:
             continue
         keys = [obs.pose_key] + [L(landmarks[c]) for c in near]
@@ -156,9 +158,9 @@ def _fits(
             d2[t] = float(y @ np.linalg.solve(s, y))
         order = np.argsort(d2)
         first = float(d2[order[0]])
-        if first >= gate_d2:
+        if first >= criteria.gate_d2:
             continue
-        if len(order) > 1 and float(d2[order[1]]) - first < margin_d2:
+        if len(order) > 1 and float(d2[order[1]]) - first < criteria.margin_d2:
             continue
         best[h] = (first, landmarks[int(near[order[0]])])
     return best

@@ -87,7 +87,7 @@ from twinslam.graph.noise import (
     to_gtsam,
     world_to_tangent_cov,
 )
-from twinslam.graph.reassociation import HeldObservation, place, unmatch
+from twinslam.graph.reassociation import FitCriteria, HeldObservation, place, unmatch
 
 log = logging.getLogger(__name__)
 
@@ -600,14 +600,14 @@ class GraphSlam:
         claimed = {frame: set(js) for frame, js in self._claimed.items()}
         landmarks = list(range(len(self._landmark_ids)))
         unmatched: list[tuple[int, int, int]] = []
-        tests = {
-            "gate_d2": self.config.batch_reassociation_gate_d2,
-            "margin_d2": self.config.batch_reassociation_margin_d2,
-            "pre_gate_m": self.config.candidate_gate_m,
-        }
+        criteria = FitCriteria(
+            self.config.batch_reassociation_gate_d2,
+            self.config.batch_reassociation_margin_d2,
+            self.config.candidate_gate_m,
+        )
         if self._matches:
             matches = [(o, j) for o, j, _ in self._matches]
-            out = unmatch(matches, result, marginals, landmarks, **tests)
+            out = unmatch(matches, result, marginals, landmarks, criteria)
             if out:
                 # factor f of _graph is factor f of graph (with_range_scale keeps the order and
                 # appends the scale prior), so the range-scaled factors are shared, not rebuilt
@@ -630,7 +630,7 @@ class GraphSlam:
         graph.push_back(given)  # shares the factors (a range-scaled CustomFactor has no clone)
         placed: list[tuple[int, int, int]] = []
         for _ in range(self.config.batch_reassociation_rounds):
-            chosen = place(held, result, marginals, landmarks, claimed, **tests)
+            chosen = place(held, result, marginals, landmarks, claimed, criteria)
             if not chosen:
                 break
             for h, j in sorted(chosen.items()):

@@ -13,7 +13,7 @@ from twinslam.compare.runner import FrontEnd, run
 from twinslam.frontend.association import Association, KnownPolicy, LandmarkBelief
 from twinslam.frontend.errors import ConfigError
 from twinslam.frontend.types import Decision, Observations
-from twinslam.graph.reassociation import HeldObservation, place, unmatch
+from twinslam.graph.reassociation import FitCriteria, HeldObservation, place, unmatch
 from twinslam.graph.slam import GraphConfig, GraphSlam
 from twinslam.sim.run import simulate
 
@@ -65,15 +65,11 @@ def test_a_held_observation_goes_to_the_one_landmark_it_fits() -> None:
         _held(4, 1, MARKS[0] + np.array([0.0, -0.02]), 1),
     ]
     claimed = {3: {2}}
-    placed = place(
-        held, values, marginals, [0, 1, 2], claimed, gate_d2=16.0, margin_d2=4.0, pre_gate_m=2.0
-    )
+    placed = place(held, values, marginals, [0, 1, 2], claimed, FitCriteria(16.0, 4.0, 2.0))
     assert placed == {0: 2, 4: 0}
     # a margin no rival can clear leaves every observation with a rival in the pre-gate; the
     # one whose landmark stands alone within it has none
-    strict = place(
-        held, values, marginals, [0, 1, 2], claimed, gate_d2=16.0, margin_d2=1e6, pre_gate_m=2.0
-    )
+    strict = place(held, values, marginals, [0, 1, 2], claimed, FitCriteria(16.0, 1e6, 2.0))
     assert strict == {0: 2}
 
 
@@ -86,8 +82,7 @@ def test_a_match_is_taken_out_unless_its_own_landmark_fits_best_by_the_margin() 
         (_held(3, 0, np.array([3.0, 0.075])), 0),  # halfway between the two: out
         (_held(4, 0, np.array([6.0, 6.0])), 2),  # its landmark far beyond the gate: out
     ]
-    gates = {"gate_d2": 16.0, "margin_d2": 4.0, "pre_gate_m": 2.0}
-    out = unmatch(matches, values, marginals, [0, 1, 2], **gates)
+    out = unmatch(matches, values, marginals, [0, 1, 2], FitCriteria(16.0, 4.0, 2.0))
     assert out == [2, 3, 4]
 
 
