@@ -256,8 +256,13 @@ def _lag1_correlation(z: FloatArray, ids: IntArray, stamps_ns: IntArray) -> floa
     return float(np.corrcoef(np.concatenate(a), np.concatenate(b))[0, 1])
 
 
-def fit_measurement_noise(res: Residuals, camera: CameraModel) -> RangeBearingNoise:
-    """Range-bearing noise from the corrected residuals, inflated for their correlation in time.
+def fit_measurement_noise(
+    res: Residuals, camera: CameraModel
+) -> tuple[RangeBearingNoise, tuple[float, float]]:
+    """Range-bearing noise from the corrected residuals, inflated for their correlation in time,
+    and the (range, bearing) variance fractions ``(1 - rho) / (1 + rho)`` that undo the
+    inflation (one measurement's own spread, what the association tests that ask which
+    landmark a measurement came from take: ``*_variance_scale`` in the parameter file).
 
     1. Shape: ``sigma_r = c0 + c1 r`` through the MAD spreads of 1 m range bins (weighted
        least squares); bearing: the MAD spread.
@@ -285,18 +290,20 @@ def fit_measurement_noise(res: Residuals, camera: CameraModel) -> RangeBearingNo
     (c0, c1), *_ = np.linalg.lstsq(a, np.array(spreads) * np.array(weights), rcond=None)
     c0, c1 = max(float(c0), 0.0), max(float(c1), 0.0)
     sb = mad_std(eb)
-    factors = []
+    factors, fractions = [], []
     for z in (e / (c0 + c1 * r), eb / sb):
         core = np.abs(z) <= 10.0
         rms = float(np.sqrt(np.mean(z[core] ** 2)))
         rho = _lag1_correlation(z / rms, res.ids[ok], res.stamps_ns[ok])
         factors.append(rms * math.sqrt((1 + rho) / (1 - rho)))
+        fractions.append((1 - rho) / (1 + rho))
         log.info("residual scale %.2f, lag-1 correlation %.2f", rms, rho)
-    return RangeBearingNoise(
+    noise = RangeBearingNoise(
         range_std_m=c0 * factors[0],
         bearing_std_rad=sb * factors[1],
         range_std_per_m=c1 * factors[0],
     )
+    return noise, (fractions[0], fractions[1])
 
 
 def fit_frame_noise(res: Residuals, camera: CameraModel) -> tuple[float, float]:
@@ -569,11 +576,19 @@ def section_fit(data: Path, robot: int, params: MrclamParams) -> None:
     print(f"odometry latency      fitted {latency:.2f} s, shipped {shipped:.2f} s")
     res = residuals(rec, truth)
     camera = fit_camera(res)
-    meas = fit_measurement_noise(res, camera)
+    meas, fractions = fit_measurement_noise(res, camera)
     print(f"camera range bias     fitted {camera}")
     print(f"                      shipped {params.camera}")
     print(f"measurement noise     fitted {meas}")
     print(f"                      shipped {params.measurement}")
+    ekf, graph = (mrclam_backend_options()[k] for k in ("ekf", "graph"))
+    print(
+        f"one measurement's variance, fraction of the above: fitted range {fractions[0]:.3f}, "
+        f"bearing {fractions[1]:.3f}; shipped EKF mixture weights "
+        f"{ekf.ambiguous_range_variance_scale:.2f}, {ekf.ambiguous_bearing_variance_scale:.2f}, "
+        f"graph batch test {graph.batch_reassociation_range_variance_scale:.2f}, "
+        f"{graph.batch_reassociation_bearing_variance_scale:.2f}"
+    )
     fr, fb = fit_frame_noise(res, params.camera)
     print(f"per-frame noise       fitted range {fr:.4f} per m, bearing {fb:.4f} rad")
     print(

@@ -133,6 +133,13 @@ class EkfConfig:
       known association a rejected observation is a misread id).
       :attr:`EkfSlam.mixture_updates` counts them; the update report keeps the policy's
       ``REJECTED``.  One linearisation per candidate: not with ``iterations > 1``.
+    - ``ambiguous_range_variance_scale`` / ``ambiguous_bearing_variance_scale``: the mixture's
+      weights take the observation's range and bearing variance as these fractions of the
+      covariance it updates with (1 by default): where that covariance is inflated for errors
+      correlated between successive sightings (which must not count as independent
+      information), the fractions undo the inflation, because a weight asks how likely this
+      one measurement is from each candidate, which its own spread answers.  The updates, and
+      the choice of candidates, keep the observation's covariance.
     """
 
     landmark_init: Literal["inverse", "placeholder"] = "inverse"
@@ -146,6 +153,8 @@ class EkfConfig:
     ambiguous_gate_d2: float = 16.0
     ambiguous_radius_m: float = 0.5
     ambiguous_max_extent_m: float = math.inf
+    ambiguous_range_variance_scale: float = 1.0
+    ambiguous_bearing_variance_scale: float = 1.0
 
     def __post_init__(self) -> None:
         if self.landmark_init not in ("inverse", "placeholder"):
@@ -195,6 +204,10 @@ class EkfConfig:
             raise ConfigError(
                 f"ekf.ambiguous_max_extent_m must be positive (or .inf), got {extent!r}"
             )
+        for name in ("ambiguous_range_variance_scale", "ambiguous_bearing_variance_scale"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ConfigError(f"ekf.{name} must be positive, got {value!r}")
 
 
 def _check_psd3(cov: FloatArray, what: str) -> FloatArray:
@@ -751,9 +764,10 @@ class EkfSlam:
 
         Written here: GTSAM has no filter, and the collapse is a few lines of numpy.  Each
         candidate's update is :meth:`_update_one` from that state; the weights are the
-        candidates' likelihoods there, ``exp(-d2_j / 2) / sqrt(det S_j)`` of those updates, and
-        the collapse is ``x = sum w_j x_j``, ``P = sum w_j (P_j + (x_j - x)(x_j - x)^T)`` (heading
-        differences wrapped).  ``P`` is combined on the stored lower triangles.
+        candidates' likelihoods there, ``exp(-d2_j / 2) / sqrt(det S_j)`` of those updates'
+        innovations, with ``R`` in ``S_j`` scaled by ``EkfConfig.ambiguous_*_variance_scale``;
+        the collapse is ``x = sum w_j x_j``, ``P = sum w_j (P_j + (x_j - x)(x_j - x)^T)``
+        (heading differences wrapped).  ``P`` is combined on the stored lower triangles.
         """
         cfg = self.config
         inn = innovations(obs, prior)
@@ -772,6 +786,9 @@ class EkfSlam:
         reach = math.sqrt(cfg.ambiguous_gate_d2 * max(float(s_best[0, 0]), r * r * s_best[1, 1]))
         if reach > cfg.ambiguous_max_extent_m:
             return False
+        root = np.sqrt([cfg.ambiguous_range_variance_scale, cfg.ambiguous_bearing_variance_scale])
+        r_cov = obs.cov[i]
+        r_less = r_cov - np.outer(root, root) * r_cov  # what the weights take out of S
         n = self.dim
         x0 = self._x[:n].copy()
         p0 = self._pbuf[:n, :n].copy()
@@ -781,11 +798,12 @@ class EkfSlam:
         for k, j in enumerate(cands):
             self._x[:n] = x0
             self._pbuf[:n, :n] = p0
-            _, s, d2_j = self._update_one(j, obs, i)
+            y, s, _ = self._update_one(j, obs, i)
             means[k] = self._x[:n]
             covs[k] = self._pbuf[:n, :n]
-            det = float(s[0, 0] * s[1, 1] - s[0, 1] * s[1, 0])
-            loglik[k] = -0.5 * d2_j - 0.5 * math.log(det)
+            s_w = s - r_less
+            det = float(s_w[0, 0] * s_w[1, 1] - s_w[0, 1] * s_w[1, 0])
+            loglik[k] = -0.5 * float(y @ np.linalg.solve(s_w, y)) - 0.5 * math.log(det)
         w = np.exp(loglik - loglik.max())
         w /= w.sum()
         dev = means - means[0]

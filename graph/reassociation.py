@@ -14,7 +14,12 @@ the batch solution:
 - ``d2_j = y_j^T S_j^-1 y_j`` with ``S_j = H_j Sigma_j H_j^T + R``, where ``Sigma_j`` is the joint
   marginal of the keyframe pose and landmark ``j`` (body tangent for the pose, from
   ``gtsam.Marginals``): the relative uncertainty, not the absolute one (which carries the whole
-  map's unobservable drift and would make every neighbour compatible);
+  map's unobservable drift and would make every neighbour compatible).  ``R`` is the
+  observation's covariance with its range and bearing variances multiplied by
+  ``FitCriteria.variance_scale``: a factor's covariance may be inflated beyond one
+  measurement's spread, because errors correlated over successive sightings must not count as
+  independent information, while the test asks how far this one measurement lies from a
+  landmark, which its own spread answers (``GraphConfig.batch_reassociation_*_variance_scale``);
 - the observation is given to the best candidate when ``d2 < gate_d2`` and every other
   candidate is worse by at least ``margin_d2`` (a neighbour within the margin: still ambiguous,
   left out), and no other observation of its frame was given to, or matched, that landmark.
@@ -65,12 +70,14 @@ class HeldObservation:
 
 @dataclass(frozen=True)
 class FitCriteria:
-    """The module docstring's test: match gate, margin over every other landmark, and the
-    Euclidean pre-gate of the candidates (metres)."""
+    """The module docstring's test: match gate, margin over every other landmark, the
+    Euclidean pre-gate of the candidates (metres), and the factors' (range, bearing) variances
+    as fractions of which the test takes the measurement's."""
 
     gate_d2: float
     margin_d2: float
     pre_gate_m: float
+    variance_scale: tuple[float, float] = (1.0, 1.0)
 
 
 def place(
@@ -131,6 +138,8 @@ def _fits(
     if not held or not landmarks:
         return {}
     points = np.array([np.asarray(values.atPoint2(L(j))) for j in landmarks])
+    root = np.sqrt(np.asarray(criteria.variance_scale, dtype=np.float64))
+    scale = np.outer(root, root)  # R' = D R D with D = diag(sqrt(variance_scale))
     best: dict[int, tuple[float, int]] = {}  # held position -> (d2, landmark index)
     for h, obs in enumerate(held):
         pose = from_gtsam(values.atPose2(obs.pose_key))
@@ -153,7 +162,7 @@ def _fits(
                 ]
             )
             jac = np.hstack([h_pose[t], h_l[t]])
-            s = jac @ sigma @ jac.T + obs.cov
+            s = jac @ sigma @ jac.T + scale * obs.cov
             y = np.array([obs.range_m - z_hat[t, 0], wrap_angle(obs.bearing_rad - z_hat[t, 1])])
             d2[t] = float(y @ np.linalg.solve(s, y))
         order = np.argsort(d2)

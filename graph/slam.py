@@ -134,6 +134,12 @@ class GraphConfig:
       does not fit its own landmark best by the margin (within the gate) is taken out and
       held with the rejected ones, which the placement then offers to every landmark
       (:mod:`twinslam.graph.reassociation`, "Matches judged again").
+    - ``batch_reassociation_range_variance_scale`` / ``..._bearing_variance_scale``: the
+      re-association's test (and the re-check's) takes each observation's range and bearing
+      variance as these fractions of its factor's (1 by default).  Where the measurement
+      covariance is inflated for errors correlated between successive sightings, the
+      fractions undo the inflation: the factors must not count correlated sightings as
+      independent, but the test asks how far one measurement lies from a landmark.
     """
 
     keyframe_distance_m: float = 0.2
@@ -154,6 +160,8 @@ class GraphConfig:
     batch_reassociation_margin_d2: float = 4.0
     batch_reassociation_rounds: int = 1
     batch_recheck_matches: bool = False
+    batch_reassociation_range_variance_scale: float = 1.0
+    batch_reassociation_bearing_variance_scale: float = 1.0
 
     def __post_init__(self) -> None:
         positive = {
@@ -164,6 +172,12 @@ class GraphConfig:
             "candidate_sigmas": self.candidate_sigmas,
             "robust_k": self.robust_k,
             "increment_cov_floor": self.increment_cov_floor,
+            "batch_reassociation_range_variance_scale": (
+                self.batch_reassociation_range_variance_scale
+            ),
+            "batch_reassociation_bearing_variance_scale": (
+                self.batch_reassociation_bearing_variance_scale
+            ),
         }
         for name, value in positive.items():
             if not (math.isfinite(value) and value > 0):
@@ -604,6 +618,10 @@ class GraphSlam:
             self.config.batch_reassociation_gate_d2,
             self.config.batch_reassociation_margin_d2,
             self.config.candidate_gate_m,
+            (
+                self.config.batch_reassociation_range_variance_scale,
+                self.config.batch_reassociation_bearing_variance_scale,
+            ),
         )
         if self._matches:
             matches = [(o, j) for o, j, _ in self._matches]

@@ -247,6 +247,11 @@ def test_mahalanobis_matches_are_chi_square_distributed() -> None:
 # --------------------------------------------------------------------------------------------
 
 
+#: the searches below are bounded by their node counts; a wall-clock bound out of reach keeps
+#: their outcome independent of how loaded the machine running the tests is
+UNTIMED = 60.0
+
+
 def _shifted_row() -> tuple[Pose2, Pose2, FloatArray]:
     """Landmarks in an irregular row; the belief's pose is 0.3 m off along the row."""
     truth = Pose2(0.0, 0.0, 0.0)
@@ -267,7 +272,7 @@ def test_jcbb_beats_nearest_when_a_pose_error_shifts_every_observation() -> None
     # individually, each observation is compatible with two landmarks
     d2 = innovations(obs, bel).d2
     assert ((d2 < 16).sum(axis=1) >= 2).all()
-    policy = JcbbPolicy()
+    policy = JcbbPolicy(max_time_s=UNTIMED)
     assert decisions(policy.associate(obs, bel)) == correct
     assert 0 < policy.last_nodes <= 200
 
@@ -276,7 +281,7 @@ def test_jcbb_leaves_a_spurious_detection_out_of_the_joint_hypothesis() -> None:
     truth, believed, lm = _shifted_row()
     bel = belief(believed, lm, pose_std=(0.3, 0.3, 0.02))
     obs = observe(truth, np.vstack([lm[1:4], [[2.0, 0.25]]]))  # a ghost between two cylinders
-    out = JcbbPolicy().associate(obs, bel)
+    out = JcbbPolicy(max_time_s=UNTIMED).associate(obs, bel)
     assert decisions(out)[:3] == [
         (Decision.MATCHED, 11),
         (Decision.MATCHED, 12),
@@ -288,7 +293,8 @@ def test_jcbb_leaves_a_spurious_detection_out_of_the_joint_hypothesis() -> None:
 def test_jcbb_new_landmark_next_to_an_old_one() -> None:
     pose = Pose2.identity()
     bel = belief(pose, [[2.0, 0.0], [1.0, 1.0]])
-    out = JcbbPolicy().associate(observe(pose, [[2.0, 0.0], [2.0, 0.5], [1.0, 1.0]]), bel)
+    seen = observe(pose, [[2.0, 0.0], [2.0, 0.5], [1.0, 1.0]])
+    out = JcbbPolicy(max_time_s=UNTIMED).associate(seen, bel)
     assert decisions(out) == [(Decision.MATCHED, 10), (Decision.NEW, None), (Decision.MATCHED, 11)]
 
 
@@ -297,7 +303,7 @@ def test_jcbb_node_limit_bounds_the_search_and_still_answers() -> None:
     lm = np.column_stack([np.full(12, 2.0), np.linspace(-1.0, 1.0, 12)])
     bel = belief(Pose2.identity(), lm, pose_std=(0.2, 0.2, 0.05), landmark_std=0.1)
     obs = observe(Pose2.identity(), lm + rng.normal(0, 0.01, lm.shape))
-    policy = JcbbPolicy(max_nodes=25)
+    policy = JcbbPolicy(max_time_s=UNTIMED, max_nodes=25)
     out = policy.associate(obs, bel)
     assert policy.last_nodes <= 25
     assert len(out) == len(lm)
@@ -318,7 +324,7 @@ def _look_alike_pairs(heading_std: float) -> tuple[Observations, LandmarkBelief]
 
 def test_jcbb_commits_to_the_best_of_two_look_alike_constellations_by_default() -> None:
     obs, bel = _look_alike_pairs(0.4)
-    out = JcbbPolicy().associate(obs, bel)
+    out = JcbbPolicy(max_time_s=UNTIMED).associate(obs, bel)
     assert decisions(out) == [(Decision.MATCHED, 10), (Decision.MATCHED, 11)]
 
 
@@ -326,7 +332,7 @@ def test_jcbb_drops_pairings_a_distant_look_alike_constellation_explains_as_well
     obs, bel = _look_alike_pairs(0.4)
     rival = innovations(obs, bel)
     assert (rival.d2[:, 2:] < 16).all()  # each observation also fits the image pair
-    policy = JcbbPolicy(ambiguity_margin_d2=4.0, ambiguity_radius_m=0.5)
+    policy = JcbbPolicy(max_time_s=UNTIMED, ambiguity_margin_d2=4.0, ambiguity_radius_m=0.5)
     out = policy.associate(obs, bel)
     assert decisions(out) == [(Decision.REJECTED, None), (Decision.REJECTED, None)]
     assert policy.last_ambiguous == (0, 1)
@@ -343,9 +349,10 @@ def test_jcbb_ambiguity_radius_leaves_a_neighbour_swap_to_the_best_hypothesis() 
     obs = observe(pose, [[4.0, 0.0]])
     d2 = innovations(obs, bel).d2
     assert d2[0, 1] - d2[0, 0] < 4.0  # the neighbour is a close rival
-    near = JcbbPolicy(ambiguity_margin_d2=4.0, ambiguity_radius_m=0.5).associate(obs, bel)
+    careful = JcbbPolicy(max_time_s=UNTIMED, ambiguity_margin_d2=4.0, ambiguity_radius_m=0.5)
+    near = careful.associate(obs, bel)
     assert decisions(near) == [(Decision.MATCHED, 10)]
-    strict = JcbbPolicy(ambiguity_margin_d2=4.0).associate(obs, bel)
+    strict = JcbbPolicy(max_time_s=UNTIMED, ambiguity_margin_d2=4.0).associate(obs, bel)
     assert decisions(strict) == [(Decision.REJECTED, None)]
 
 
@@ -373,11 +380,11 @@ def test_jcbb_priced_unpaired_observation_stops_a_shifted_pattern() -> None:
     right = _joint_d2(obs, bel, [(0, 1)])
     assert 8.0 < shifted - right < 16.0
     assert shifted < chi2.ppf(0.999, 4)
-    classic = JcbbPolicy().associate(obs, bel)
+    classic = JcbbPolicy(max_time_s=UNTIMED).associate(obs, bel)
     assert decisions(classic) == [(Decision.MATCHED, 10), (Decision.MATCHED, 11)]
-    priced = JcbbPolicy(unpaired_cost_d2=8.0).associate(obs, bel)
+    priced = JcbbPolicy(max_time_s=UNTIMED, unpaired_cost_d2=8.0).associate(obs, bel)
     assert decisions(priced) == [(Decision.MATCHED, 11), (Decision.REJECTED, None)]
-    dear = JcbbPolicy(unpaired_cost_d2=16.0).associate(obs, bel)
+    dear = JcbbPolicy(max_time_s=UNTIMED, unpaired_cost_d2=16.0).associate(obs, bel)
     assert decisions(dear) == [(Decision.MATCHED, 10), (Decision.MATCHED, 11)]
 
 
@@ -393,7 +400,7 @@ def test_jcbb_priced_search_finds_the_least_cost_hypothesis(seed: int) -> None:
     seen = lm[rng.choice(5, size=3, replace=False)] + rng.normal(0.0, 0.15, (3, 2))
     obs = observe(pose, seen)
     cost = 6.0
-    policy = JcbbPolicy(unpaired_cost_d2=cost)
+    policy = JcbbPolicy(max_time_s=UNTIMED, unpaired_cost_d2=cost)
     d2 = innovations(obs, bel).d2
     cands = [[None, *np.flatnonzero(d2[i] < policy.match_gate_d2).tolist()] for i in range(3)]
     pairable = sorted((i for i in range(3) if len(cands[i]) > 1), key=lambda i: len(cands[i]))
@@ -418,7 +425,7 @@ def test_jcbb_needs_the_joint_covariance() -> None:
     full = belief(Pose2.identity(), [[2.0, 0.0]])
     bare = LandmarkBelief(full.pose, full.landmark_ids, full.positions, full.predicted, full.hph)
     with pytest.raises(InputError, match="joint_hph"):
-        JcbbPolicy().associate(observe(Pose2.identity(), [[2.0, 0.0]]), bare)
+        JcbbPolicy(max_time_s=UNTIMED).associate(observe(Pose2.identity(), [[2.0, 0.0]]), bare)
 
 
 # --------------------------------------------------------------------------------------------

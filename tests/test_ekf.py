@@ -644,6 +644,10 @@ def test_config_rejects_bad_ambiguous_update_values() -> None:
     for extent in (0.0, math.nan):
         with pytest.raises(ConfigError, match="ambiguous_max_extent_m"):
             EkfConfig(ambiguous_max_extent_m=extent)
+    with pytest.raises(ConfigError, match="ambiguous_range_variance_scale"):
+        EkfConfig(ambiguous_range_variance_scale=0.0)
+    with pytest.raises(ConfigError, match="ambiguous_bearing_variance_scale"):
+        EkfConfig(ambiguous_bearing_variance_scale=math.inf)
 
 
 # --------------------------------------------------------------------------------------------
@@ -684,11 +688,22 @@ def _pair_filter(config: EkfConfig, name: str, second: list[Association]) -> Ekf
 _BETWEEN = _obs([2.52], [0.012], [2], stamp_ns=100_000_000)  # one of the two; which, unclear
 
 
-def test_mixture_update_is_the_moment_matched_sum_of_the_candidates_updates() -> None:
+@pytest.mark.parametrize("scale", [(1.0, 1.0), (0.2, 0.3)])
+def test_mixture_update_is_the_moment_matched_sum_of_the_candidates_updates(
+    scale: tuple[float, float],
+) -> None:
     """An observation the policy rejected between two landmarks 0.2 m apart: the filter's
     state and covariance are the likelihood-weighted collapse of the two updates it would have
-    made with either landmark, computed here from two copies given the match explicitly."""
-    config = EkfConfig(ambiguous="mixture")
+    made with either landmark, computed here from two copies given the match explicitly.  The
+    weights' likelihoods take the measurement's variances scaled by
+    ``ambiguous_*_variance_scale``; the updates keep the observation's covariance."""
+    config = EkfConfig(
+        ambiguous="mixture",
+        ambiguous_range_variance_scale=scale[0],
+        ambiguous_bearing_variance_scale=scale[1],
+    )
+    r_cov = _BETWEEN.cov[0]
+    r_weights = np.sqrt(np.outer(scale, scale)) * r_cov
     ekf = _pair_filter(config, "scripted", [Association(0, Decision.REJECTED, None)])
     means, covs, loglik = [], [], []
     for landmark in (1, 2):
@@ -699,7 +714,10 @@ def test_mixture_update_is_the_moment_matched_sum_of_the_candidates_updates() ->
         assert out.mahalanobis_sq < 16.0
         means.append(twin.state)
         covs.append(twin.covariance)
-        loglik.append(-0.5 * out.mahalanobis_sq - 0.5 * np.log(np.linalg.det(out.innovation_cov)))
+        assert out.innovation is not None
+        s_w = out.innovation_cov - r_cov + r_weights
+        d2_w = float(out.innovation @ np.linalg.solve(s_w, out.innovation))
+        loglik.append(-0.5 * d2_w - 0.5 * np.log(np.linalg.det(s_w)))
     w = np.exp(np.array(loglik) - max(loglik))
     w /= w.sum()
     assert 0.05 < w[0] < 0.95  # a real mixture, not one candidate

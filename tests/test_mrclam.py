@@ -259,6 +259,13 @@ def test_shipped_parameters_load_typed() -> None:
     assert options["ekf"].ambiguous_radius_m == params.careful.ambiguity_radius_m
     assert options["ekf"].ambiguous_max_extent_m == params.careful.new_min_distance_m
     assert options["graph"].batch_recheck_matches  # the smoother judges the matches again
+    # which landmark a measurement came from is judged on one measurement's spread, the same
+    # fractions of the (time-correlation inflated) covariance for both back ends
+    ekf, graph = options["ekf"], options["graph"]
+    assert 0 < ekf.ambiguous_range_variance_scale < 1
+    assert 0 < ekf.ambiguous_bearing_variance_scale < 1
+    assert graph.batch_reassociation_range_variance_scale == ekf.ambiguous_range_variance_scale
+    assert graph.batch_reassociation_bearing_variance_scale == ekf.ambiguous_bearing_variance_scale
     assert options["keyframes"].enabled  # ~67 Hz odometry composed to ~10 Hz predicts
     assert options["keyframes"].max_interval_s == pytest.approx(0.1)
     # JCBB bounded by its node count only: the figures must not depend on the machine's load

@@ -73,6 +73,20 @@ def test_a_held_observation_goes_to_the_one_landmark_it_fits() -> None:
     assert strict == {0: 2}
 
 
+def test_the_test_takes_the_measurement_variance_at_its_scale() -> None:
+    """A held observation 0.01 rad from landmark 0 and 0.04 rad from its neighbour, its
+    covariance inflated 25 times: at that covariance the neighbour is within the margin; at
+    the measurement's own variance (1/25 of it) landmark 0 is the clear best."""
+    values, marginals = _solved()
+    r, b = _measure(POSES[0], np.array([3.0, 0.03]))
+    held = [HeldObservation(0, 0, 0, X(0), r, b, 25.0 * R)]
+    assert place(held, values, marginals, [0, 1, 2], {}, FitCriteria(16.0, 4.0, 2.0)) == {}
+    own = FitCriteria(16.0, 4.0, 2.0, (1 / 25, 1 / 25))
+    assert place(held, values, marginals, [0, 1, 2], {}, own) == {0: 0}
+    assert unmatch([(held[0], 0)], values, marginals, [0, 1, 2], own) == []
+    assert unmatch([(held[0], 0)], values, marginals, [0, 1, 2], FitCriteria(16.0, 4.0, 2.0)) == [0]
+
+
 def test_a_match_is_taken_out_unless_its_own_landmark_fits_best_by_the_margin() -> None:
     values, marginals = _solved()
     matches = [
@@ -253,3 +267,7 @@ def test_config_errors_name_the_field() -> None:
         GraphConfig(batch_reassociation_rounds=0)
     with pytest.raises(ConfigError, match="batch_recheck_matches"):
         GraphConfig(batch_recheck_matches="yes")  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="batch_reassociation_range_variance_scale"):
+        GraphConfig(batch_reassociation_range_variance_scale=0.0)
+    with pytest.raises(ConfigError, match="batch_reassociation_bearing_variance_scale"):
+        GraphConfig(batch_reassociation_bearing_variance_scale=-1.0)

@@ -210,6 +210,25 @@ mrclam:
 # on robot 1.  Then 1.3 m was derived as above and run once on all five robots:
 # jcbb ATE 0.32 -> 0.21, 0.35 -> 0.33, 0.19 -> 0.17, 0.60 -> 0.42, 0.33 -> 0.33 m.  The graph
 # does not use it (its batch smoother re-associates instead), nor does known association.
+# ekf.ambiguous_*_variance_scale and graph.batch_reassociation_*_variance_scale: which landmark a
+# measurement came from is judged on that one measurement's spread.  The measurement noise above
+# carries the AR(1) factor (1 + rho) / (1 - rho) so that ~4 sightings a second with nearly the
+# same error do not count as 4 independent ones when they are fused; a test of where one
+# measurement came from asks how far it lies from each candidate, and its own error spread is
+# the uninflated one.  So the EKF's mixture weights and the graph's batch test (placement and
+# re-check) take the variances times (1 - rho) / (1 + rho): range 0.31 / 1.69 and bearing
+# 0.47 / 1.53 with robot 3's correlations, printed by the report's fit section as 0.186 and
+# 0.310, shipped as 0.19 and 0.31.  The updates, the factors and the EKF's choice of candidates
+# keep the inflated noise.  Not fitted to a figure, and not chosen blind: robot 1 missed the
+# 1.5x unknown-association ratio with both back ends (EKF 0.211 m, graph 0.111 m, against
+# 0.139 and 0.071 m known).  The online policy's gates are left inflated: with one
+# measurement's spread there (a one-off run of the EKF + jcbb pass on all five robots), robot 2
+# made 21 landmarks (89.7 % right) and robot 4 ended at 1.42 m, median NEES 20: the policy
+# judges on a belief that may be far off after a long stretch without landmarks, and its gates
+# are also the new-landmark and outlier tests.  With the scales at 0.18 and 0.31 (one-off runs
+# of the report's jcbb passes, all robots): EKF 0.211 -> 0.192, 0.329 -> 0.329,
+# 0.165 -> 0.165, 0.425 -> 0.319, 0.327 -> 0.329 m; graph 0.111 -> 0.087, 0.143 -> 0.153,
+# 0.070 -> 0.073, 0.280 -> 0.291, 0.323 -> 0.341 m (right 97.5, 95.2, 99.8, 94.6, 99.3 %).
 # keyframes: the ~67 Hz odometry steps are composed into one predict per 100 ms (or 5 cm / 0.05
 # rad) and at every camera frame: exact in the mean, first order in the covariance (the EKF
 # predict's own linearisation); the EKF then predicts ~10 000 times a run instead of ~60 000.
@@ -251,10 +270,14 @@ mrclam_backends:
       ambiguous_gate_d2: 16.0
       ambiguous_radius_m: 0.5
       ambiguous_max_extent_m: 1.3
+      ambiguous_range_variance_scale: 0.19
+      ambiguous_bearing_variance_scale: 0.31
     graph:
       batch_range_scale_std: 0.05
       batch_reassociation_gate_d2: 16.0
       batch_recheck_matches: true
+      batch_reassociation_range_variance_scale: 0.19
+      batch_reassociation_bearing_variance_scale: 0.31
     keyframes:
       enabled: true
       max_distance_m: 0.05
