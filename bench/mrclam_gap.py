@@ -24,7 +24,7 @@ Usage::
 
     python bench/mrclam_gap.py [--data DIR] [--robots 1 2 3 4 5] [--backends graph ekf]
 
-Runtime: 3.6 minutes for five robots and both back ends on two cores (two passes at a time).
+Runtime: 4.6 minutes for five robots and both back ends on two cores (two passes at a time).
 """
 
 from __future__ import annotations

@@ -340,9 +340,8 @@ def test_mrclam_unknown_association_holds_up_on_every_robot(
 ) -> None:
     """The graph's batch solution and the EKF with jcbb (barcodes ignored) against themselves
     with known association, on all five robots, at the ground-truth stamps.  Measured: graph
-    15-17 landmarks, 94.5-99.7 % right, ATE 0.82-1.39x; EKF 15-16 landmarks, 94.1-99.7 %
-    right, ATE 0.73-1.54x.  The EKF's bound is 1.6x, not the issue's 1.5x: robot 1 misses it
-    (README, "Real data")."""
+    15-17 landmarks, 94.7-99.8 % right, ATE 0.88-1.29x; EKF 15-16 landmarks, 94.1-99.7 %
+    right, ATE 0.56-1.40x."""
     rows = {}
     ekf_rows = {}
     for association in ("known", "jcbb"):
@@ -370,7 +369,7 @@ def test_mrclam_unknown_association_holds_up_on_every_robot(
         assert ekf_jcbb["right_percent"] >= 90.0, (n, ekf_jcbb["right_percent"])
         assert 13 <= ekf_jcbb["landmarks_estimated"] <= 17, (n, ekf_jcbb["landmarks_estimated"])
         ekf_ratio = ekf_jcbb["ate_rmse_m"] / ekf_known["ate_rmse_m"]
-        assert ekf_ratio <= 1.6, (n, ekf_ratio)
+        assert ekf_ratio <= 1.5, (n, ekf_ratio)
     known, jcbb = rows["known"], rows["jcbb"]
     assert sorted(jcbb) == [1, 2, 3, 4, 5]
     for n in range(1, 6):
