@@ -18,24 +18,24 @@ Sections printed:
    the residuals of the landmark measurements against ground truth (raw and after the camera
    model's range correction): median, MAD-based standard deviation, outlier fractions.
 3. ``backends``: per robot, one pass of the comparison layer per association -- exactly what
-   ``twinslam run --mrclam DIR --robot N --association A`` runs (``compare.runner``, the
-   shipped parameter file's models, gates and ``mrclam_backends`` options: the first-estimates
+   ``twinslam run --mrclam DIR --robot N --association A`` runs (``compare.runner``, the shipped
+   parameter file's models, gates and ``mrclam_backends`` options: the observability-constrained
    EKF and the iSAM2 graph on the same front-end output) -- with known association (barcodes,
-   gated against misreads) and unknown association (``mahalanobis`` and ``jcbb`` wrapped in
-   the careful rules of ``TentativePolicy``; the barcodes only score the assignments).  Figures:
-   ATE RMSE at 10 Hz (no alignment; the graph after its final batch LM), landmark count,
-   landmark RMSE after a rigid 2-D fit (Umeyama, no scale; each true landmark paired with the
-   estimated landmark most of its observations went to), EKF median pose NEES on the 10 Hz
-   grid, the share of assignments to the landmark whose majority owner is the observation's
-   true landmark (``compare.metrics.association_scores``), and runtime as a multiple of real
-   time over the truth span (the pass's front end -- odometry, observations -- plus that back
-   end's predict/associate/update calls; the batch LM and metrics excluded).  Updates a back
-   end refuses with a TwinslamError (state unchanged) are skipped and counted ("failed").
-   ``--params`` applies to the fit and data sections; the back ends use the shipped file, as
-   the CLI does.
+   gated against misreads) and unknown association (``mahalanobis`` and ``jcbb`` wrapped in the
+   careful rules of ``TentativePolicy``; the barcodes only score the assignments).  Figures: ATE
+   RMSE at 10 Hz (no alignment; the graph after its final batch LM), landmark count, landmark
+   RMSE after a rigid 2-D fit (Umeyama, no scale; each true landmark paired with the estimated
+   landmark most of its observations went to), EKF median pose NEES on the 10 Hz grid, the share
+   of assignments to the landmark whose majority owner is the observation's true landmark
+   (``compare.metrics.association_scores``), and runtime as a multiple of real time over the
+   truth span (the pass's front end -- odometry, observations -- plus that back end's
+   predict/associate/update calls; the batch LM and metrics excluded).  Updates a back end
+   refuses with a TwinslamError (state unchanged) are skipped and counted ("failed").
+   ``--params`` applies to the fit and data sections; the back ends use the shipped file, as the
+   CLI does.
 4. ``README tables``: the per-robot table and the summary in Markdown, ready to paste.
 
-Runtime: about 7 minutes for all five robots, six passes each (one back end and one association
+Runtime: 7-10 minutes for all five robots, six passes each (one back end and one association
 per pass, each in a fresh process, as one ``twinslam run`` is), on two cores.
 
 Evaluation grid: every 100 ms over ``metadata["truth_span_ns"]``, skipping stamps that fall in a

@@ -71,8 +71,8 @@ class HeldObservation:
 @dataclass(frozen=True)
 class FitCriteria:
     """The module docstring's test: match gate, margin over every other landmark, the
-    Euclidean pre-gate of the candidates (metres), and the factors' (range, bearing) variances
-    as fractions of which the test takes the measurement's."""
+    Euclidean pre-gate of the candidates (metres), and the fractions of an observation's
+    (range, bearing) variances that the test takes for one measurement's spread."""
 
     gate_d2: float
     margin_d2: float

@@ -225,10 +225,11 @@ mrclam:
 # measurement's spread there (a one-off run of the EKF + jcbb pass on all five robots), robot 2
 # made 21 landmarks (89.7 % right) and robot 4 ended at 1.42 m, median NEES 20: the policy
 # judges on a belief that may be far off after a long stretch without landmarks, and its gates
-# are also the new-landmark and outlier tests.  With the scales at 0.18 and 0.31 (one-off runs
-# of the report's jcbb passes, all robots): EKF 0.211 -> 0.192, 0.329 -> 0.329,
-# 0.165 -> 0.165, 0.425 -> 0.319, 0.327 -> 0.329 m; graph 0.111 -> 0.087, 0.143 -> 0.153,
-# 0.070 -> 0.073, 0.280 -> 0.291, 0.323 -> 0.341 m (right 97.5, 95.2, 99.8, 94.6, 99.3 %).
+# are also the new-landmark and outlier tests.  The report's jcbb passes before and after
+# (653912b, 4aaa4e3): EKF 0.211 -> 0.192, 0.329 -> 0.329, 0.165 -> 0.165, 0.425 -> 0.320,
+# 0.327 -> 0.330 m; graph 0.111 -> 0.087, 0.143 -> 0.153, 0.070 -> 0.073, 0.280 -> 0.291,
+# 0.323 -> 0.341 m, right 99.4 -> 97.5, 99.4 -> 95.3, 99.7 -> 99.8, 94.5 -> 94.7,
+# 99.5 -> 99.3 %.
 # keyframes: the ~67 Hz odometry steps are composed into one predict per 100 ms (or 5 cm / 0.05
 # rad) and at every camera frame: exact in the mean, first order in the covariance (the EKF
 # predict's own linearisation); the EKF then predicts ~10 000 times a run instead of ~60 000.
