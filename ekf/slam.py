@@ -49,6 +49,7 @@ from twinslam.frontend.association import (
 )
 from twinslam.frontend.errors import ConfigError
 from twinslam.frontend.lines import HeadingObservation
+from twinslam.frontend.noise import scale_variances
 from twinslam.frontend.se2 import Pose2, wrap_angle, wrap_angles
 from twinslam.frontend.types import (
     Decision,
@@ -786,9 +787,11 @@ class EkfSlam:
         reach = math.sqrt(cfg.ambiguous_gate_d2 * max(float(s_best[0, 0]), r * r * s_best[1, 1]))
         if reach > cfg.ambiguous_max_extent_m:
             return False
-        root = np.sqrt([cfg.ambiguous_range_variance_scale, cfg.ambiguous_bearing_variance_scale])
         r_cov = obs.cov[i]
-        r_less = r_cov - np.outer(root, root) * r_cov  # what the weights take out of S
+        one = scale_variances(
+            r_cov, cfg.ambiguous_range_variance_scale, cfg.ambiguous_bearing_variance_scale
+        )
+        r_less = r_cov - one  # what the weights take out of S
         n = self.dim
         x0 = self._x[:n].copy()
         p0 = self._pbuf[:n, :n].copy()

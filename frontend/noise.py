@@ -137,3 +137,18 @@ class RangeBearingNoise:
         out[:, 0, 0] = (self.range_std_m + self.range_std_per_m * np.abs(r)) ** 2
         out[:, 1, 1] = self.bearing_std_rad**2
         return out
+
+
+def scale_variances(cov: FloatArray, range_fraction: float, bearing_fraction: float) -> FloatArray:
+    """A ``(range, bearing)`` covariance (or ``(..., 2, 2)`` stack) with its variances times the
+    fractions and its correlation kept: ``D cov D`` with ``D = diag(sqrt(fractions))``.
+
+    Where a measurement covariance is inflated for errors correlated between successive
+    sightings, the fractions ``(1 - rho) / (1 + rho)`` give back one measurement's own spread:
+    what the back ends' tests of which landmark a measurement came from take
+    (``EkfConfig.ambiguous_*_variance_scale``,
+    ``GraphConfig.batch_reassociation_*_variance_scale``).
+    """
+    root = np.sqrt([range_fraction, bearing_fraction])
+    out: FloatArray = np.outer(root, root) * cov
+    return out

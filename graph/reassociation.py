@@ -50,6 +50,7 @@ import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import L
 
+from twinslam.frontend.noise import scale_variances
 from twinslam.frontend.se2 import wrap_angle
 from twinslam.frontend.types import FloatArray
 from twinslam.graph.noise import from_gtsam, range_bearing_jacobians_many
@@ -96,7 +97,6 @@ def place(
     best = _fits(held, values, marginals, landmarks, criteria)
     # one observation per landmark and frame: a landmark the frame already saw is taken, and
     # of two held observations of one frame wanting one landmark the closer gets it
-    placed: dict[int, int] = {}
     taken: dict[tuple[int, int], tuple[float, int]] = {}
     for h, (d2_h, j) in best.items():
         frame = held[h].frame
@@ -105,9 +105,7 @@ def place(
         other = taken.get((frame, j))
         if other is None or d2_h < other[0]:
             taken[(frame, j)] = (d2_h, h)
-    for (_, j), (_, h) in taken.items():
-        placed[h] = j
-    return placed
+    return {h: j for (_, j), (_, h) in taken.items()}
 
 
 def unmatch(
@@ -138,8 +136,6 @@ def _fits(
     if not held or not landmarks:
         return {}
     points = np.array([np.asarray(values.atPoint2(L(j))) for j in landmarks])
-    root = np.sqrt(np.asarray(criteria.variance_scale, dtype=np.float64))
-    scale = np.outer(root, root)  # R' = D R D with D = diag(sqrt(variance_scale))
     best: dict[int, tuple[float, int]] = {}  # held position -> (d2, landmark index)
     for h, obs in enumerate(held):
         pose = from_gtsam(values.atPose2(obs.pose_key))
@@ -149,6 +145,7 @@ def _fits(
         near = np.flatnonzero(np.hypot(*(points - seen).T) <= criteria.pre_gate_m)
         if len(near) == 0:
             continue
+        r_cov = scale_variances(obs.cov, *criteria.variance_scale)
         keys = [obs.pose_key] + [L(landmarks[c]) for c in near]
         joint = marginals.jointMarginalCovariance(keys)
         z_hat, h_pose, h_l = range_bearing_jacobians_many(pose, points[near])
@@ -162,7 +159,7 @@ def _fits(
                 ]
             )
             jac = np.hstack([h_pose[t], h_l[t]])
-            s = jac @ sigma @ jac.T + scale * obs.cov
+            s = jac @ sigma @ jac.T + r_cov
             y = np.array([obs.range_m - z_hat[t, 0], wrap_angle(obs.bearing_rad - z_hat[t, 1])])
             d2[t] = float(y @ np.linalg.solve(s, y))
         order = np.argsort(d2)
