@@ -28,7 +28,7 @@ from scipy.stats import chi2
 
 from twinslam.frontend.errors import ConfigError, InputError
 from twinslam.frontend.se2 import Pose2, wrap_angles
-from twinslam.frontend.types import Decision, FloatArray, IntArray, Observations
+from twinslam.frontend.types import Association, Decision, FloatArray, IntArray, Observations
 
 
 @dataclass(frozen=True)
@@ -54,22 +54,6 @@ class LandmarkBelief:
 
     def __len__(self) -> int:
         return len(self.landmark_ids)
-
-
-@dataclass(frozen=True, slots=True)
-class Association:
-    """A policy's decision for observation ``index``.
-
-    ``landmark_id`` is the matched landmark for ``MATCHED``; for ``NEW`` it is the sensor's id
-    under known association and ``None`` otherwise (the back end then assigns one).
-    ``distance`` is what the decision was based on: squared Mahalanobis distance for the
-    Mahalanobis policies, metres for ``nearest``, ``None`` for ``known``.
-    """
-
-    index: int
-    decision: Decision
-    landmark_id: int | None
-    distance: float | None = None
 
 
 class AssociationPolicy(Protocol):

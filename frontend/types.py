@@ -8,13 +8,14 @@ from __future__ import annotations
 
 import enum
 import math
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Collection, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, TypeAlias, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
 
+from twinslam.frontend.checks import check_covariances_2x2
 from twinslam.frontend.diffdrive import (
     TB3_COLLISION_RADIUS_M,
     TB3_LIDAR_X_M,
@@ -23,7 +24,7 @@ from twinslam.frontend.diffdrive import (
     TB3_WHEEL_RADIUS_M,
     DiffDrive,
 )
-from twinslam.frontend.errors import ConfigError
+from twinslam.frontend.errors import ConfigError, InputError, TwinslamError
 from twinslam.frontend.se2 import Pose2
 
 FloatArray = NDArray[np.float64]
@@ -225,6 +226,85 @@ class Observations:
     def __len__(self) -> int:
         return len(self.range_m)
 
+    def validate(self, *, error: type[TwinslamError] = InputError) -> None:
+        """The one check of a batch of observations, made by every part that consumes one:
+        ``range_m`` and ``bearing_rad`` of shape ``(k,)``, finite, ranges ``> 0``; ``cov`` of
+        shape ``(k, 2, 2)``, each symmetric positive definite; ``ids`` (if any) of shape
+        ``(k,)``.  Raises ``error`` (a back end passes its own input error) naming the stamp and
+        the observation."""
+        where = f"observations at {self.stamp_ns} ns"
+        r = np.asarray(self.range_m, dtype=np.float64)
+        b = np.asarray(self.bearing_rad, dtype=np.float64)
+        c = np.asarray(self.cov, dtype=np.float64)
+        k = len(r)
+        if r.shape != (k,) or b.shape != (k,):
+            raise error(
+                f"{where}: range_m {r.shape} and bearing_rad {b.shape} must be equal 1-D arrays"
+            )
+        if c.shape != (k, 2, 2):
+            raise error(f"{where}: cov must have shape ({k}, 2, 2), got {c.shape}")
+        if self.ids is not None and np.shape(self.ids) != (k,):
+            raise error(f"{where}: ids must have shape ({k},), got {np.shape(self.ids)}")
+        if k == 0:
+            return
+        for name, arr in (("range_m", r), ("bearing_rad", b)):
+            bad = ~np.isfinite(arr)
+            if bad.any():
+                i = int(np.flatnonzero(bad)[0])
+                raise error(f"{where}: {name} of observation {i} is not finite ({arr[i]})")
+        if (r <= 0).any():
+            i = int(np.flatnonzero(r <= 0)[0])
+            raise error(f"{where}: range_m of observation {i} is {r[i]} (must be > 0)")
+        check_covariances_2x2(c, where, error=error)
+
+    def check_associations(
+        self,
+        associations: Sequence[Association],
+        mapped: Collection[int],
+        *,
+        error: type[TwinslamError] = InputError,
+        source: str = "associations",
+    ) -> list[Association]:
+        """The one rule for a batch of decisions, which every back end obeys: exactly one
+        :class:`Association` per observation; a ``MATCHED`` names a landmark in ``mapped`` (the
+        map *before* this batch: a landmark created ``NEW`` in the same batch cannot also be
+        matched, since no policy could have compared an observation with it); a ``NEW`` with an
+        id names one that is neither mapped nor created twice.  Returns the decisions in
+        observation order; raises ``error`` otherwise."""
+        where = f"{source} for observations at {self.stamp_ns} ns"
+        k = len(self)
+        by_index: dict[int, Association] = {}
+        new_ids: set[int] = set()
+        for a in associations:
+            if not 0 <= a.index < k:
+                raise error(f"{where}: index {a.index} outside 0..{k - 1}")
+            if a.index in by_index:
+                raise error(f"{where}: observation {a.index} associated twice")
+            by_index[a.index] = a
+            if a.decision is Decision.MATCHED:
+                if a.landmark_id is None:
+                    raise error(f"{where}: observation {a.index} MATCHED without a landmark id")
+                if a.landmark_id not in mapped:
+                    also = " (a landmark created NEW in this batch)" if any(
+                        b.decision is Decision.NEW and b.landmark_id == a.landmark_id
+                        for b in associations
+                    ) else ""
+                    raise error(
+                        f"{where}: observation {a.index} matched to landmark {a.landmark_id}, "
+                        f"which is not in the map{also}"
+                    )
+            elif a.decision is Decision.NEW and a.landmark_id is not None:
+                if a.landmark_id in mapped or a.landmark_id in new_ids:
+                    raise error(
+                        f"{where}: observation {a.index} would create landmark {a.landmark_id}, "
+                        "which already exists"
+                    )
+                new_ids.add(a.landmark_id)
+        missing = sorted(set(range(k)) - set(by_index))
+        if missing:
+            raise error(f"{where}: no decision for observations {missing}")
+        return [by_index[i] for i in range(k)]
+
     def points(self) -> FloatArray:
         """The observations as ``(k, 2)`` points in the base frame."""
         return np.column_stack(
@@ -238,6 +318,22 @@ class Decision(enum.Enum):
     MATCHED = "matched"
     NEW = "new"
     REJECTED = "rejected"
+
+
+@dataclass(frozen=True, slots=True)
+class Association:
+    """A policy's decision for observation ``index``.
+
+    ``landmark_id`` is the matched landmark for ``MATCHED``; for ``NEW`` it is the sensor's id
+    under known association and ``None`` otherwise (the back end then assigns one).
+    ``distance`` is what the decision was based on: squared Mahalanobis distance for the
+    Mahalanobis policies, metres for ``nearest``, ``None`` for ``known``.
+    """
+
+    index: int
+    decision: Decision
+    landmark_id: int | None
+    distance: float | None = None
 
 
 @dataclass(frozen=True, slots=True)
