@@ -25,12 +25,12 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
-from twinslam.compare.runner import KeyframeConfig
 from twinslam.ekf.slam import EkfConfig
 from twinslam.frontend.association import AssociationConfig
 from twinslam.frontend.config import build, dump_parameters, load_parameters, to_dict
 from twinslam.frontend.cylinders import DetectorConfig
 from twinslam.frontend.errors import ConfigError
+from twinslam.frontend.keyframes import KeyframeConfig
 from twinslam.frontend.lines import CompassConfig, LineConfig
 from twinslam.frontend.noise import RangeBearingNoise, VelocityNoise, WheelNoise
 from twinslam.graph.slam import GraphConfig

@@ -30,35 +30,32 @@ from __future__ import annotations
 import dataclasses
 import gc
 import logging
-import math
 import os
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from twinslam.frontend.association import Association
-from twinslam.frontend.backend import Backend
+from twinslam.frontend.backend import Backend, HeadingUpdates
+from twinslam.frontend.dead_reckoning import OdometryOnly
 from twinslam.frontend.errors import ConfigError, SourceError, TwinslamError
+from twinslam.frontend.keyframes import KeyframeConfig, Keyframer
 from twinslam.frontend.lines import (
     CompassConfig,
-    HeadingObservation,
     LineExtractor,
     LineSegment,
     StructuralCompass,
 )
-from twinslam.frontend.measurements import observations_from_landmarks
-from twinslam.frontend.noise import RangeBearingNoise, VelocityNoise, WheelNoise
-from twinslam.frontend.odometry import VelocityOdometry, WheelOdometry
+from twinslam.frontend.pipeline import Detector, FrontEnd
 from twinslam.frontend.se2 import Pose2
 from twinslam.frontend.types import (
     Decision,
     Estimate,
-    FloatArray,
     LandmarkSample,
     ObservationOutcome,
     Observations,
@@ -82,254 +79,6 @@ log = logging.getLogger(__name__)
 
 #: Back-end names in the order they are fed (the EKF before the graph: shared association).
 ESTIMATORS = ("odometry", "ekf", "graph", "graph_batch")
-
-
-# --------------------------------------------------------------------------------------------
-# the odometry-only estimator
-# --------------------------------------------------------------------------------------------
-
-
-def compose_jacobians(theta_a: float, delta_b: Pose2) -> tuple[FloatArray, FloatArray]:
-    """Jacobians of ``c = a @ b`` w.r.t. additive noise on ``a = [x, y, theta]`` and on
-    ``b = [dx, dy, dtheta]`` (``b`` in the frame of ``a``):
-
-    ``F = [[1, 0, -s bx - c by], [0, 1, c bx - s by], [0, 0, 1]]``,
-    ``G = [[c, -s, 0], [s, c, 0], [0, 0, 1]]`` with ``c, s = cos, sin(theta_a)``
-    (Thrun, Burgard & Fox, *Probabilistic Robotics*, section 5.4, in odometry-increment form).
-    """
-    c, s = math.cos(theta_a), math.sin(theta_a)
-    bx, by = delta_b.x, delta_b.y
-    f = np.array([[1.0, 0.0, -s * bx - c * by], [0.0, 1.0, c * bx - s * by], [0.0, 0.0, 1.0]])
-    g = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    return f, g
-
-
-class OdometryOnly:
-    """Dead reckoning as a back end: ``x_k = x_{k-1} @ delta_k``, ``P_k = F P F^T + G Q G^T``
-    (:func:`compose_jacobians`).  It maps nothing and ignores observations (its update reports
-    no outcomes), so its errors are the drift the SLAM back ends must remove."""
-
-    name = "odometry"
-
-    def __init__(self, *, initial_pose: Pose2, initial_cov: FloatArray) -> None:
-        self._pose = initial_pose
-        self._cov = np.array(initial_cov, dtype=np.float64)
-        self._stamp_ns: int | None = None
-        self._odom_pose = Pose2.identity()
-        self._history: list[TrajectoryPoint] = []
-
-    def predict(self, step: OdometryStep) -> None:
-        if self._stamp_ns is None:
-            self._history.append(TrajectoryPoint(step.prev_stamp_ns, self._pose, self._cov.copy()))
-        f, g = compose_jacobians(self._pose.theta, step.delta)
-        self._cov = f @ self._cov @ f.T + g @ step.cov @ g.T
-        self._pose = self._pose @ step.delta
-        self._stamp_ns = step.stamp_ns
-        self._odom_pose = step.odom_pose
-        self._history.append(TrajectoryPoint(step.stamp_ns, self._pose, self._cov.copy()))
-
-    def update(
-        self, observations: Observations, associations: Sequence[Association] | None = None
-    ) -> UpdateReport:
-        return UpdateReport(observations.stamp_ns, ())
-
-    def estimate(self) -> Estimate:
-        return Estimate(
-            stamp_ns=self._stamp_ns or 0,
-            pose=self._pose,
-            pose_cov=self._cov.copy(),
-            landmark_ids=np.zeros(0, dtype=np.int64),
-            landmarks=np.zeros((0, 2)),
-            landmark_covs=np.zeros((0, 2, 2)),
-            map_to_odom=self._pose @ self._odom_pose.inverse(),
-        )
-
-    def trajectory(self) -> list[TrajectoryPoint]:
-        return list(self._history)
-
-
-# --------------------------------------------------------------------------------------------
-# keyframes: composing odometry steps
-# --------------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True, slots=True)
-class KeyframeConfig:
-    """When consecutive odometry steps are composed into one step for the back ends.
-
-    A composed step ends at every observation and when any threshold is reached.  Composition is
-    exact in the mean and first-order in the covariance, the same linearisation an EKF predict
-    makes, so the filter is unchanged to first order while the graph gets fewer pose nodes.
-    ``enabled = false`` hands every odometry step on as it is.
-    """
-
-    enabled: bool = False
-    max_distance_m: float = 0.25
-    max_rotation_rad: float = 0.25
-    max_interval_s: float = 1.0
-
-    def __post_init__(self) -> None:
-        for name in ("max_distance_m", "max_rotation_rad", "max_interval_s"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ConfigError(f"{name} must be a positive number, got {value!r}")
-
-
-def compose_steps(a: OdometryStep, b: OdometryStep) -> OdometryStep:
-    """The step ``a`` then ``b``: ``delta = delta_a @ delta_b``,
-    ``Sigma = F Sigma_a F^T + G Sigma_b G^T`` (:func:`compose_jacobians` at ``theta_a``).
-
-    Written out in scalars (``F`` is the identity plus its heading column ``u``, ``G`` a
-    rotation of the translation block): the keyframer composes every odometry sample (~67 Hz on
-    MR.CLAM), where nine small numpy products cost more than the arithmetic.  A test pins it to
-    the matrix form.
-    """
-    c, s = math.cos(a.delta.theta), math.sin(a.delta.theta)
-    bx, by = b.delta.x, b.delta.y
-    u0, u1 = -s * bx - c * by, c * bx - s * by
-    (a00, a01, a02), (_, a11, a12), (_, _, a22) = a.cov.tolist()
-    # F A F^T with F = I + u e_3^T (u = (u0, u1, 0))
-    f00 = a00 + 2.0 * u0 * a02 + u0 * u0 * a22
-    f01 = a01 + u0 * a12 + u1 * a02 + u0 * u1 * a22
-    f11 = a11 + 2.0 * u1 * a12 + u1 * u1 * a22
-    f02, f12 = a02 + u0 * a22, a12 + u1 * a22
-    (b00, b01, b02), (_, b11, b12), (_, _, b22) = b.cov.tolist()
-    # G B G^T with G = blkdiag(R(theta_a), 1)
-    g00 = c * c * b00 - 2.0 * c * s * b01 + s * s * b11
-    g01 = c * s * (b00 - b11) + (c * c - s * s) * b01
-    g11 = s * s * b00 + 2.0 * c * s * b01 + c * c * b11
-    g02, g12 = c * b02 - s * b12, s * b02 + c * b12
-    cov = np.array(
-        [
-            [f00 + g00, f01 + g01, f02 + g02],
-            [f01 + g01, f11 + g11, f12 + g12],
-            [f02 + g02, f12 + g12, a22 + b22],
-        ]
-    )
-    return OdometryStep(b.stamp_ns, a.prev_stamp_ns, a.delta @ b.delta, cov, b.odom_pose)
-
-
-class Keyframer:
-    """Accumulates odometry steps and hands out composed steps (:class:`KeyframeConfig`)."""
-
-    def __init__(self, config: KeyframeConfig) -> None:
-        self._config = config
-        self._pending: OdometryStep | None = None
-        self._distance_m = 0.0
-        self._rotation_rad = 0.0
-
-    def add(self, step: OdometryStep) -> OdometryStep | None:
-        if not self._config.enabled:
-            return step
-        self._pending = step if self._pending is None else compose_steps(self._pending, step)
-        self._distance_m += math.hypot(step.delta.x, step.delta.y)
-        self._rotation_rad += abs(step.delta.theta)
-        c = self._config
-        span_s = seconds(self._pending.stamp_ns - self._pending.prev_stamp_ns)
-        if (
-            self._distance_m >= c.max_distance_m
-            or self._rotation_rad >= c.max_rotation_rad
-            or span_s >= c.max_interval_s
-        ):
-            return self.flush()
-        return None
-
-    def flush(self) -> OdometryStep | None:
-        out, self._pending = self._pending, None
-        self._distance_m = self._rotation_rad = 0.0
-        return out
-
-
-# --------------------------------------------------------------------------------------------
-# front end
-# --------------------------------------------------------------------------------------------
-
-
-class Detector(Protocol):
-    def detect(self, scan: ScanSample) -> Any: ...
-
-
-def _noise_from_metadata(
-    metadata: Mapping[str, Any], key: str, cls: type[Any], override: Any
-) -> Any:
-    if override is not None:
-        return override
-    values = metadata.get(key)
-    if values is None:
-        return cls()
-    if isinstance(values, cls):
-        return values
-    try:
-        return cls(**dict(values))
-    except TypeError as exc:
-        raise SourceError(f"recording metadata '{key}': {exc}") from exc
-
-
-class FrontEnd:
-    """The shared front end: odometry from wheels or velocities, observations from the fake
-    landmark sensor or from lidar cylinders.  Noise models come from the recording's metadata
-    (what the simulator or dataset reader knew) unless overridden."""
-
-    def __init__(
-        self,
-        recording: Recording,
-        *,
-        sensor: str,
-        wheel_noise: WheelNoise | None = None,
-        velocity_noise: VelocityNoise | None = None,
-        landmark_noise: RangeBearingNoise | None = None,
-        detector: Detector | None = None,
-        lines: LineExtractor | None = None,
-    ) -> None:
-        if sensor not in ("fake", "lidar"):
-            raise ConfigError(f"sensor: {sensor!r} is not one of 'fake', 'lidar'")
-        if sensor == "lidar" and detector is None:
-            raise ConfigError("sensor 'lidar' needs a cylinder detector")
-        md = recording.metadata
-        self.sensor = sensor
-        self.wheel_noise: WheelNoise = _noise_from_metadata(
-            md, "wheel_noise", WheelNoise, wheel_noise
-        )
-        self.velocity_noise: VelocityNoise = _noise_from_metadata(
-            md, "velocity_noise", VelocityNoise, velocity_noise
-        )
-        self.landmark_noise: RangeBearingNoise = _noise_from_metadata(
-            md, "landmark_noise", RangeBearingNoise, landmark_noise
-        )
-        self._wheels = WheelOdometry(recording.robot, self.wheel_noise)
-        self._velocity = VelocityOdometry(self.velocity_noise)
-        self._uses_velocity = False
-        self._detector = detector
-        self._lines = lines
-
-    @property
-    def has_compass(self) -> bool:
-        return self._lines is not None
-
-    def walls(self, sample: LandmarkSample | ScanSample) -> tuple[LineSegment, ...]:
-        """Wall segments of a scan for the structural compass (none when it is off)."""
-        if self._lines is None or not isinstance(sample, ScanSample):
-            return ()
-        return self._lines.extract(sample).segments
-
-    def odometry(self, sample: WheelSample | VelocitySample) -> OdometryStep | None:
-        if isinstance(sample, WheelSample):
-            return self._wheels.step(sample)
-        self._uses_velocity = True
-        return self._velocity.step(sample)
-
-    def advance(self, stamp_ns: int) -> OdometryStep | None:
-        """Velocity odometry integrates the command in force up to an observation's stamp."""
-        return self._velocity.advance(stamp_ns) if self._uses_velocity else None
-
-    def observations(self, sample: LandmarkSample | ScanSample) -> Observations | None:
-        if self.sensor == "fake" and isinstance(sample, LandmarkSample):
-            return observations_from_landmarks(sample, self.landmark_noise)
-        if self.sensor == "lidar" and isinstance(sample, ScanSample):
-            assert self._detector is not None
-            obs: Observations = self._detector.detect(sample).observations
-            return obs
-        return None
 
 
 # --------------------------------------------------------------------------------------------
@@ -399,15 +148,6 @@ class RunResult:
         return {k: v.error for k, v in self.estimators.items() if v.error is not None}
 
 
-@runtime_checkable
-class HeadingBackend(Protocol):
-    """A back end that takes structural-compass heading measurements."""
-
-    def heading(self) -> tuple[float, float]: ...
-
-    def update_heading(self, heading: HeadingObservation) -> ObservationOutcome: ...
-
-
 class _Slot:
     """A back end with its bookkeeping during the pass (each with its own compass, so that
     the quadrant and gate use that back end's own heading belief)."""
@@ -418,7 +158,7 @@ class _Slot:
         self.backend = backend
         self.compass = (
             StructuralCompass(compass)
-            if compass is not None and isinstance(backend, HeadingBackend)
+            if compass is not None and isinstance(backend, HeadingUpdates)
             else None
         )
         self.headings: list[ObservationOutcome] = []
@@ -604,7 +344,7 @@ def run(
     def heading_update(stamp_ns: int, walls: tuple[LineSegment, ...]) -> None:
         for slot in slots:
             backend = slot.backend
-            if not slot.alive or slot.compass is None or not isinstance(backend, HeadingBackend):
+            if not slot.alive or slot.compass is None or not isinstance(backend, HeadingUpdates):
                 continue
             t0 = time.perf_counter()
             try:

@@ -28,7 +28,8 @@ from scipy.stats import chi2
 
 from twinslam.frontend.errors import ConfigError, InputError
 from twinslam.frontend.se2 import Pose2, wrap_angles
-from twinslam.frontend.types import Association, Decision, FloatArray, IntArray, Observations
+from twinslam.frontend.types import Association as Association
+from twinslam.frontend.types import Decision, FloatArray, IntArray, Observations
 
 
 @dataclass(frozen=True)

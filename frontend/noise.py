@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from twinslam.frontend.checks import require_fraction
 from twinslam.frontend.errors import ConfigError
 from twinslam.frontend.types import FloatArray
 
@@ -103,11 +104,24 @@ class RangeBearingNoise:
 
     ``sigma_range = range_std_m + range_std_per_m * range``; ``sigma_bearing = bearing_std_rad``.
     Covariance order is ``(range, bearing)``.
+
+    **One measurement's spread.**  Where successive sightings of a landmark carry nearly the same
+    error (a camera at several frames a second), the covariance above is inflated so that the
+    back ends do not fuse correlated sightings as independent ones: for an AR(1) error with lag-one
+    correlation ``rho`` the variance of a run's mean grows by ``(1 + rho) / (1 - rho)`` (Bar-Shalom,
+    Li & Kirubarajan, *Estimation with Applications to Tracking and Navigation*, 2001, section
+    1.4.22).  ``single_range_variance_fraction`` and ``single_bearing_variance_fraction`` give
+    one measurement's own variance as a fraction of the inflated one, ``(1 - rho) / (1 + rho)``:
+    what a test of *which* landmark a measurement came from needs (the EKF's mixture weights,
+    the smoother's placement of held observations).  Updates and factors keep the inflated
+    covariance.  1 (the default) means the errors are independent.
     """
 
     range_std_m: float = 0.02
     bearing_std_rad: float = 0.02
     range_std_per_m: float = 0.0
+    single_range_variance_fraction: float = 1.0
+    single_bearing_variance_fraction: float = 1.0
 
     def __post_init__(self) -> None:
         _check_nonnegative(
@@ -120,6 +134,22 @@ class RangeBearingNoise:
             raise ConfigError("RangeBearingNoise: range noise must be positive somewhere")
         if self.bearing_std_rad == 0:
             raise ConfigError("RangeBearingNoise.bearing_std_rad must be positive")
+        require_fraction(
+            "RangeBearingNoise",
+            single_range_variance_fraction=self.single_range_variance_fraction,
+            single_bearing_variance_fraction=self.single_bearing_variance_fraction,
+        )
+
+    @property
+    def independent(self) -> bool:
+        """Whether one measurement's spread is the covariance itself (both fractions 1)."""
+        return self.single_range_variance_fraction == self.single_bearing_variance_fraction == 1.0
+
+    def single_covs(self, covs: FloatArray) -> FloatArray:
+        """One measurement's ``(range, bearing)`` covariance from the (inflated) ``covs``."""
+        return scale_variances(
+            covs, self.single_range_variance_fraction, self.single_bearing_variance_fraction
+        )
 
     def sigmas(self, range_m: float) -> tuple[float, float]:
         """``(sigma_range_m, sigma_bearing_rad)`` at ``range_m``."""
@@ -143,11 +173,7 @@ def scale_variances(cov: FloatArray, range_fraction: float, bearing_fraction: fl
     """A ``(range, bearing)`` covariance (or ``(..., 2, 2)`` stack) with its variances times the
     fractions and its correlation kept: ``D cov D`` with ``D = diag(sqrt(fractions))``.
 
-    Where a measurement covariance is inflated for errors correlated between successive
-    sightings, the fractions ``(1 - rho) / (1 + rho)`` give back one measurement's own spread:
-    what the back ends' tests of which landmark a measurement came from take
-    (``EkfConfig.ambiguous_*_variance_scale``,
-    ``GraphConfig.batch_reassociation_*_variance_scale``).
+    With the fractions of :class:`RangeBearingNoise` it gives one measurement's own spread.
     """
     root = np.sqrt([range_fraction, bearing_fraction])
     out: FloatArray = np.outer(root, root) * cov

@@ -214,6 +214,10 @@ class Observations:
     ``cov[i]`` is the 2x2 covariance of ``(range_m[i], bearing_rad[i])`` in that order.
     ``ids`` are landmark ids known to the sensor (known association), else ``None``.
     ``radius_m`` is the fitted radius of a lidar cylinder (NaN where not measured).
+    ``single_cov`` is one measurement's own spread where ``cov`` is inflated for errors that
+    successive sightings share (:class:`~twinslam.frontend.noise.RangeBearingNoise`); ``None``
+    means it is ``cov`` itself.  Tests of which landmark a measurement came from take
+    :meth:`one_measurement_cov`; updates and factors take ``cov``.
     """
 
     stamp_ns: int
@@ -222,6 +226,7 @@ class Observations:
     cov: FloatArray
     ids: IntArray | None = None
     radius_m: FloatArray | None = None
+    single_cov: FloatArray | None = None
 
     def __len__(self) -> int:
         return len(self.range_m)
@@ -256,6 +261,14 @@ class Observations:
             i = int(np.flatnonzero(r <= 0)[0])
             raise error(f"{where}: range_m of observation {i} is {r[i]} (must be > 0)")
         check_covariances_2x2(c, where, error=error)
+        if self.single_cov is not None:
+            if np.shape(self.single_cov) != (k, 2, 2):
+                raise error(f"{where}: single_cov must have shape ({k}, 2, 2)")
+            check_covariances_2x2(self.single_cov, f"{where} (single_cov)", error=error)
+
+    def one_measurement_cov(self) -> FloatArray:
+        """``single_cov`` where given, else ``cov``: one measurement's own spread."""
+        return self.cov if self.single_cov is None else self.single_cov
 
     def check_associations(
         self,

@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 from gtsam.symbol_shorthand import L, X
 
-from twinslam.compare.runner import FrontEnd, run
+from twinslam.compare.runner import run
 from twinslam.frontend.association import KnownPolicy
 from twinslam.frontend.errors import ConfigError
+from twinslam.frontend.pipeline import FrontEnd
 from twinslam.frontend.types import LandmarkSample
 from twinslam.graph.calibration import SCALE_KEY, scaled_error, scaled_factor
 from twinslam.graph.slam import GraphConfig, GraphSlam

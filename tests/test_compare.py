@@ -27,18 +27,14 @@ from twinslam.compare.metrics import (
 from twinslam.compare.parity import parity
 from twinslam.compare.report import evaluate
 from twinslam.compare.results import write_result_folder
-from twinslam.compare.runner import (
-    FrontEnd,
-    KeyframeConfig,
-    Keyframer,
-    OdometryOnly,
-    compose_steps,
-    run,
-)
+from twinslam.compare.runner import run
 from twinslam.ekf.slam import EkfConfig, EkfSlam
 from twinslam.frontend.association import Association, KnownPolicy, LandmarkBelief
 from twinslam.frontend.backend import Backend
+from twinslam.frontend.dead_reckoning import OdometryOnly
 from twinslam.frontend.errors import InputError
+from twinslam.frontend.keyframes import KeyframeConfig, Keyframer, compose_steps
+from twinslam.frontend.pipeline import FrontEnd
 from twinslam.frontend.se2 import Pose2, Twist2D, integrate_twist
 from twinslam.frontend.types import (
     Decision,
@@ -571,7 +567,7 @@ def test_the_pass_scores_every_assignment_against_the_true_ids(policy: str) -> N
 
 def test_composed_step_covariance_is_the_jacobian_sandwich() -> None:
     """The scalar write-out of :func:`compose_steps` equals ``F A F^T + G B G^T``."""
-    from twinslam.compare.runner import compose_jacobians, compose_steps
+    from twinslam.frontend.keyframes import compose_jacobians, compose_steps
 
     rng = np.random.default_rng(4)
     for _ in range(20):

@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 from gtsam.symbol_shorthand import L, X
 
-from twinslam.compare.runner import FrontEnd, run
+from twinslam.compare.runner import run
 from twinslam.frontend.association import Association, KnownPolicy, LandmarkBelief
 from twinslam.frontend.errors import ConfigError
+from twinslam.frontend.pipeline import FrontEnd
 from twinslam.frontend.types import Decision, Observations
 from twinslam.graph.reassociation import FitCriteria, HeldObservation, place, unmatch
 from twinslam.graph.slam import GraphConfig, GraphSlam

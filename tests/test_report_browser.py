@@ -19,7 +19,9 @@ import pytest
 
 from twinslam.compare.report import evaluate
 from twinslam.compare.results import write_result_folder
-from twinslam.compare.runner import FrontEnd, OdometryOnly, run
+from twinslam.compare.runner import run
+from twinslam.frontend.dead_reckoning import OdometryOnly
+from twinslam.frontend.pipeline import FrontEnd
 from twinslam.sim.run import simulate
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")

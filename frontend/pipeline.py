@@ -1,0 +1,113 @@
+"""The shared front end: odometry and observations from a recording's samples.
+
+:class:`FrontEnd` turns wheel (or velocity) samples into :class:`OdometryStep`\\ s and landmark
+samples or lidar scans into :class:`Observations`, the same for every back end; with a line
+extractor it also hands out the wall segments of each scan for the structural compass.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any, Protocol
+
+from twinslam.frontend.errors import ConfigError, SourceError
+from twinslam.frontend.lines import LineExtractor, LineSegment
+from twinslam.frontend.measurements import observations_from_landmarks
+from twinslam.frontend.noise import RangeBearingNoise, VelocityNoise, WheelNoise
+from twinslam.frontend.odometry import VelocityOdometry, WheelOdometry
+from twinslam.frontend.types import (
+    LandmarkSample,
+    Observations,
+    OdometryStep,
+    Recording,
+    ScanSample,
+    VelocitySample,
+    WheelSample,
+)
+
+
+class Detector(Protocol):
+    def detect(self, scan: ScanSample) -> Any: ...
+
+
+def _noise_from_metadata(
+    metadata: Mapping[str, Any], key: str, cls: type[Any], override: Any
+) -> Any:
+    if override is not None:
+        return override
+    values = metadata.get(key)
+    if values is None:
+        return cls()
+    if isinstance(values, cls):
+        return values
+    try:
+        return cls(**dict(values))
+    except TypeError as exc:
+        raise SourceError(f"recording metadata '{key}': {exc}") from exc
+
+
+class FrontEnd:
+    """The shared front end: odometry from wheels or velocities, observations from the fake
+    landmark sensor or from lidar cylinders.  Noise models come from the recording's metadata
+    (what the simulator or dataset reader knew) unless overridden."""
+
+    def __init__(
+        self,
+        recording: Recording,
+        *,
+        sensor: str,
+        wheel_noise: WheelNoise | None = None,
+        velocity_noise: VelocityNoise | None = None,
+        landmark_noise: RangeBearingNoise | None = None,
+        detector: Detector | None = None,
+        lines: LineExtractor | None = None,
+    ) -> None:
+        if sensor not in ("fake", "lidar"):
+            raise ConfigError(f"sensor: {sensor!r} is not one of 'fake', 'lidar'")
+        if sensor == "lidar" and detector is None:
+            raise ConfigError("sensor 'lidar' needs a cylinder detector")
+        md = recording.metadata
+        self.sensor = sensor
+        self.wheel_noise: WheelNoise = _noise_from_metadata(
+            md, "wheel_noise", WheelNoise, wheel_noise
+        )
+        self.velocity_noise: VelocityNoise = _noise_from_metadata(
+            md, "velocity_noise", VelocityNoise, velocity_noise
+        )
+        self.landmark_noise: RangeBearingNoise = _noise_from_metadata(
+            md, "landmark_noise", RangeBearingNoise, landmark_noise
+        )
+        self._wheels = WheelOdometry(recording.robot, self.wheel_noise)
+        self._velocity = VelocityOdometry(self.velocity_noise)
+        self._uses_velocity = False
+        self._detector = detector
+        self._lines = lines
+
+    @property
+    def has_compass(self) -> bool:
+        return self._lines is not None
+
+    def walls(self, sample: LandmarkSample | ScanSample) -> tuple[LineSegment, ...]:
+        """Wall segments of a scan for the structural compass (none when it is off)."""
+        if self._lines is None or not isinstance(sample, ScanSample):
+            return ()
+        return self._lines.extract(sample).segments
+
+    def odometry(self, sample: WheelSample | VelocitySample) -> OdometryStep | None:
+        if isinstance(sample, WheelSample):
+            return self._wheels.step(sample)
+        self._uses_velocity = True
+        return self._velocity.step(sample)
+
+    def advance(self, stamp_ns: int) -> OdometryStep | None:
+        """Velocity odometry integrates the command in force up to an observation's stamp."""
+        return self._velocity.advance(stamp_ns) if self._uses_velocity else None
+
+    def observations(self, sample: LandmarkSample | ScanSample) -> Observations | None:
+        if self.sensor == "fake" and isinstance(sample, LandmarkSample):
+            return observations_from_landmarks(sample, self.landmark_noise)
+        if self.sensor == "lidar" and isinstance(sample, ScanSample):
+            assert self._detector is not None
+            obs: Observations = self._detector.detect(sample).observations
+            return obs
+        return None
