@@ -58,7 +58,11 @@ def _parser() -> argparse.ArgumentParser:
     src.add_argument("--bag", type=Path, help="a ROS 2 bag (folder or file) or ROS 1 .bag")
     src.add_argument("--mrclam", type=Path, help="an MR.CLAM dataset folder (with --robot)")
     run.add_argument("--robot", help="MR.CLAM robot number, or 'all'")
-    run.add_argument("--duration", type=float, help="simulate only this many seconds")
+    run.add_argument(
+        "--duration",
+        type=float,
+        help="use the first this many seconds of the source (a world is simulated that long)",
+    )
     run.add_argument("--sensor", choices=("fake", "lidar"), help="landmark source")
     run.add_argument(
         "--association",
@@ -142,8 +146,6 @@ def _check_conflicts(a: argparse.Namespace) -> None:
     ]
     if bag_only and a.bag is None:
         raise ConfigError(f"{bag_only[0]} applies to --bag only")
-    if a.duration is not None and a.world is None:
-        raise ConfigError("--duration applies to --world only")
     if a.association == "known" and a.sensor == "lidar":
         raise ConfigError(
             "--association known needs landmark ids, which lidar cylinders do not carry "
@@ -178,66 +180,64 @@ def _robots(a: argparse.Namespace) -> list[int | None]:
 
 
 def _config_for(a: argparse.Namespace, robot: int | None) -> RunConfig:
-    from dataclasses import replace
+    """The run's configuration: the source's recommended overlay, then ``--config``, then the
+    flags (each layer wins over the one before, :func:`config_from_mapping`)."""
+    from twinslam.compare.config import NODE, config_from_mapping
+    from twinslam.frontend.config import load_parameters, merge
 
-    from twinslam.compare.config import RunConfig, SourceConfig, load_config
-
-    base = load_config(a.config) if a.config is not None else RunConfig()
+    values: dict[str, Any] = (
+        dict(load_parameters(a.config, NODE)) if a.config is not None else {}
+    )
+    flags: dict[str, Any] = {}
     if a.world is not None:
         world = str(Path(a.world).resolve()) if a.world.endswith((".yaml", ".yml")) else a.world
-        source = SourceConfig(world=world, duration_s=a.duration)
+        flags["source"] = {"world": world}
     elif a.bag is not None:
-        source = SourceConfig(
-            bag=str(a.bag.resolve()),
-            scan_topic=a.scan_topic,
-            odom_topic=a.odom_topic,
-            robot_yaml=str(a.robot_yaml.resolve()) if a.robot_yaml else None,
-        )
+        flags["source"] = {
+            "bag": str(a.bag.resolve()),
+            "scan_topic": a.scan_topic,
+            "odom_topic": a.odom_topic,
+            "robot_yaml": str(a.robot_yaml.resolve()) if a.robot_yaml else None,
+        }
     elif a.mrclam is not None:
-        source = SourceConfig(mrclam=str(a.mrclam.resolve()), robot=robot)
-    else:
-        source = base.source
-    changes: dict[str, Any] = {"source": source}
+        flags["source"] = {"mrclam": str(a.mrclam.resolve()), "robot": robot}
+    if "source" in flags:
+        values.pop("source", None)  # a source flag replaces the file's source as a whole
+        flags["source"]["duration_s"] = a.duration
+    elif a.duration is not None:
+        flags["source"] = {"duration_s": a.duration}
     if a.sensor is not None:
-        changes["sensor"] = a.sensor
-    elif a.mrclam is not None or a.bag is not None:
-        changes["sensor"] = base.sensor if a.config is not None else "fake"
+        flags["sensor"] = a.sensor
     if a.association is not None:
-        changes["association"] = replace(base.association, policy=a.association)
-    elif a.mrclam is not None and a.config is None:
-        changes["association"] = replace(base.association, policy="known")  # the barcodes
-    if a.mrclam is not None and a.config is None:
-        from twinslam.compare.config import mrclam_backend_options
-
-        changes.update(mrclam_backend_options())
+        flags["association"] = {"policy": a.association}
     if a.seed is not None:
-        changes["seed"] = a.seed
+        flags["seed"] = a.seed
     if a.shared_association:
-        changes["shared_association"] = True
+        flags["shared_association"] = True
     if a.no_batch:
-        changes["batch"] = False
-    if a.compass:
+        flags["batch"] = False
+    if a.alignment is not None:
+        flags["metrics"] = {"alignment": a.alignment}
+    values = merge(values, flags)
+    where = str(a.config) if a.config is not None else "command line"
+    config = config_from_mapping(values, where)
+    if a.compass and config.compass is None:
+        from dataclasses import replace
+
+        from twinslam.compare.sources import adapter
         from twinslam.frontend.lines import CompassConfig
 
-        # the simulator's arena is axis-aligned, so its wall normals are known in the map frame;
-        # elsewhere the first wall seen sets the reference (and its error stays as a bias)
-        reference = 0.0 if source.kind == "world" else None
-        changes["compass"] = base.compass or CompassConfig(reference_rad=reference)
-    if a.alignment is not None:
-        changes["metrics"] = replace(base.metrics, alignment=a.alignment)
-    return replace(base, **changes)
+        # where the source knows the map's wall directions (a simulated arena) they are the
+        # reference; elsewhere the first wall seen sets it (and its error stays as a bias)
+        reference = adapter(config).compass_reference_rad
+        config = replace(config, compass=CompassConfig(reference_rad=reference))
+    return config
 
 
 def _default_out(config: RunConfig) -> Path:
-    src = config.source
-    if src.kind == "world":
-        assert src.world is not None
-        return Path("results") / f"{Path(src.world).stem}-seed{config.seed}"
-    if src.kind == "bag":
-        assert src.bag is not None
-        return Path("results") / Path(src.bag).stem
-    assert src.mrclam is not None
-    return Path("results") / f"{Path(src.mrclam).name}-robot{src.robot}"
+    from twinslam.compare.sources import adapter
+
+    return Path("results") / adapter(config).run_name
 
 
 def _summary(evaluation: Evaluation) -> str:

@@ -20,14 +20,16 @@ the effective configuration, which :func:`load_config` reads back to the same ob
 
 from __future__ import annotations
 
-import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
 from twinslam.ekf.slam import EkfConfig
 from twinslam.frontend.association import AssociationConfig
-from twinslam.frontend.config import build, dump_parameters, load_parameters, to_dict
+from twinslam.frontend.checks import require_nonnegative, require_positive
+from twinslam.frontend.conditioning import ConditioningConfig
+from twinslam.frontend.config import build, dump_parameters, load_parameters, merge, to_dict
 from twinslam.frontend.cylinders import DetectorConfig
 from twinslam.frontend.errors import ConfigError
 from twinslam.frontend.keyframes import KeyframeConfig
@@ -42,13 +44,24 @@ Sensor = Literal["fake", "lidar"]
 BackendName = Literal["odometry", "ekf", "graph"]
 
 
+#: the options of each source kind (the first is the one that selects it)
+_OPTIONS: dict[str, tuple[str, ...]] = {
+    "world": ("world",),
+    "bag": ("bag", "scan_topic", "odom_topic", "robot_yaml"),
+    "mrclam": ("mrclam", "robot"),
+}
+_REQUIRED: dict[str, tuple[str, ...]] = {"mrclam": ("robot",)}
+_NAMES = {"world": "simulated world", "bag": "bag", "mrclam": "MR.CLAM"}
+
+
 @dataclass(frozen=True)
 class SourceConfig:
     """Where the recording comes from: exactly one of ``world`` (a shipped world name or a
     scenario YAML path, simulated with the run's seed), ``bag`` (a ROS 2 or ROS 1 bag) or
     ``mrclam`` (an MR.CLAM dataset folder, with ``robot``).
 
-    ``duration_s`` shortens a simulated run; ``scan_topic``, ``odom_topic`` and ``robot_yaml``
+    ``duration_s`` keeps the first seconds of any source (a simulated run is simulated that
+    long; a bag or dataset is cut after reading); ``scan_topic``, ``odom_topic`` and ``robot_yaml``
     (a TurtleBot3 ``diff_params.yaml``-style robot description) are options of the bag reader.
     """
 
@@ -62,30 +75,33 @@ class SourceConfig:
     robot: int | None = None
 
     def __post_init__(self) -> None:
-        given = [k for k in ("world", "bag", "mrclam") if getattr(self, k) is not None]
+        given = [k for k, names in _OPTIONS.items() if getattr(self, names[0]) is not None]
         if len(given) != 1:
             which = ", ".join(given) if given else "none"
             raise ConfigError(f"source: give exactly one of world, bag, mrclam (got {which})")
         kind = given[0]
+        foreign = [
+            name
+            for other, names in _OPTIONS.items()
+            if other != kind
+            for name in names
+            if getattr(self, name) not in (None, "")
+        ]
+        if foreign:
+            owner = next(k for k, names in _OPTIONS.items() if foreign[0] in names)
+            raise ConfigError(f"source.{foreign[0]} applies to a {_NAMES[owner]} source only")
+        missing = [name for name in _REQUIRED.get(kind, ()) if getattr(self, name) is None]
+        if missing:
+            raise ConfigError(f"source.{missing[0]}: a {_NAMES[kind]} source needs it")
         if self.duration_s is not None:
-            if kind != "world":
-                raise ConfigError("source.duration_s applies to a simulated world only")
-            if not (math.isfinite(self.duration_s) and self.duration_s > 0):
-                raise ConfigError(f"source.duration_s must be positive, got {self.duration_s!r}")
-        bag_only = [k for k in ("scan_topic", "odom_topic", "robot_yaml") if getattr(self, k)]
-        if bag_only and kind != "bag":
-            raise ConfigError(f"source.{bag_only[0]} applies to a bag source only")
-        if kind == "mrclam":
-            if self.robot is None:
-                raise ConfigError("source.robot: an MR.CLAM source needs a robot number")
-            if self.robot < 1:
-                raise ConfigError(f"source.robot must be >= 1, got {self.robot}")
-        elif self.robot is not None:
-            raise ConfigError("source.robot applies to an MR.CLAM source only")
+            require_positive("source", duration_s=self.duration_s)
+        if self.robot is not None and self.robot < 1:
+            raise ConfigError(f"source.robot must be >= 1, got {self.robot}")
 
     @property
     def kind(self) -> str:
-        return "world" if self.world is not None else "bag" if self.bag is not None else "mrclam"
+        """Which source this is: ``world``, ``bag`` or ``mrclam``."""
+        return next(k for k, names in _OPTIONS.items() if getattr(self, names[0]) is not None)
 
 
 @dataclass(frozen=True)
@@ -111,10 +127,9 @@ class MetricsConfig:
     landmark_gate_m: float = 0.3
 
     def __post_init__(self) -> None:
-        for name in ("max_time_diff_s", "landmark_gate_m"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ConfigError(f"metrics.{name} must be positive, got {value!r}")
+        require_positive(
+            "metrics", max_time_diff_s=self.max_time_diff_s, landmark_gate_m=self.landmark_gate_m
+        )
 
 
 @dataclass(frozen=True)
@@ -126,7 +141,11 @@ class RunConfig:
     ``initial_std`` is the standard deviation ``(x [m], y [m], theta [rad])`` of the start pose
     prior; ``record_period_s`` how often each back end's full estimate is kept during the pass.
     ``compass`` (``None``: off) turns on the structural compass: wall segments extracted from
-    every scan (``lines``) give each back end heading measurements (seed 002, section 5.2.2).
+    every scan (``lines``) give each back end heading measurements in a Manhattan world
+    (Coughlan & Yuille, ICCV 1999); ``conditioning`` corrects a landmark sensor's range bias,
+    windows its measurements and re-stamps late odometry (any source);
+    ``max_rejected_updates`` is how many updates a back end may refuse (bad input it leaves
+    unchanged) before it is dropped from the run.
     """
 
     source: SourceConfig = field(default_factory=lambda: SourceConfig(world="landmark_field"))
@@ -146,6 +165,8 @@ class RunConfig:
     metrics: MetricsConfig = field(default_factory=MetricsConfig)
     compass: CompassConfig | None = None
     lines: LineConfig = field(default_factory=LineConfig)
+    conditioning: ConditioningConfig = field(default_factory=ConditioningConfig)
+    max_rejected_updates: int = 10
 
     def __post_init__(self) -> None:
         policy = self.association.policy
@@ -154,28 +175,42 @@ class RunConfig:
                 "association 'known' needs landmark ids, which lidar cylinders do not carry: "
                 "use sensor 'fake' or another association policy"
             )
-        if self.sensor == "lidar" and self.source.kind == "mrclam":
-            raise ConfigError("an MR.CLAM dataset has no lidar scans: use sensor 'fake'")
         if len(set(self.backends)) != len(self.backends):
             raise ConfigError(f"backends: listed twice in {list(self.backends)}")
         if self.shared_association and not {"ekf", "graph"} <= set(self.backends):
             raise ConfigError("shared_association needs both the 'ekf' and 'graph' back ends")
-        if any(not (math.isfinite(s) and s > 0) for s in self.initial_std):
-            raise ConfigError(f"initial_std must be three positive numbers, got {self.initial_std}")
-        if not (math.isfinite(self.record_period_s) and self.record_period_s >= 0):
-            raise ConfigError(f"record_period_s must be >= 0, got {self.record_period_s!r}")
+        x, y, theta = self.initial_std
+        require_positive("initial_std", x=x, y=y, theta=theta)
+        require_nonnegative("run", record_period_s=self.record_period_s)
+        if self.max_rejected_updates < 0:
+            raise ConfigError(f"max_rejected_updates must be >= 0, got {self.max_rejected_updates}")
 
     def with_overrides(self, **changes: Any) -> RunConfig:
         """A copy with top-level fields replaced (validated again)."""
         return replace(self, **changes)
 
 
-def config_from_mapping(values: dict[str, Any], where: str = "") -> RunConfig:
-    """Build a :class:`RunConfig` from a plain mapping; errors name ``where`` and the field."""
+def config_from_mapping(values: Mapping[str, Any], where: str = "") -> RunConfig:
+    """Build a :class:`RunConfig` from a plain mapping (a config file's ``ros__parameters``).
+
+    The overlay the source recommends (:func:`twinslam.compare.sources.recommended`) lies
+    beneath ``values``: what ``values`` gives wins, what it leaves out comes from the overlay,
+    then from the defaults in code.  Errors name ``where`` and the field.
+    """
+    from twinslam.compare.sources import recommended
+
     try:
-        return build(RunConfig, values)
+        source = build(SourceConfig, values.get("source") or to_dict(SourceConfig()), "source")
+        return build(RunConfig, merge(recommended(source), values))
     except ConfigError as exc:
         raise ConfigError(f"{where}: {exc}" if where else str(exc)) from exc
+
+
+def config_for(source: SourceConfig, **options: Any) -> RunConfig:
+    """The configuration of a run on ``source``: defaults, the source's recommended overlay,
+    then ``options`` (top-level fields, as mappings or objects)."""
+    values = {"source": to_dict(source), **{k: to_dict(v) for k, v in options.items()}}
+    return config_from_mapping(values)
 
 
 def load_config(path: Path | str) -> RunConfig:
@@ -191,18 +226,3 @@ def config_to_dict(config: RunConfig) -> dict[str, Any]:
 def config_to_yaml(config: RunConfig) -> str:
     """The effective configuration as ROS 2 parameter YAML; :func:`load_config` inverts it."""
     return dump_parameters(NODE, config_to_dict(config))
-
-
-def mrclam_backend_options() -> dict[str, Any]:
-    """The :class:`RunConfig` fields chosen for MR.CLAM (node ``mrclam_backends`` of the shipped
-    ``datasets/mrclam.yaml``): ``ekf``, ``graph`` and ``keyframes``, the same for every robot.
-    ``twinslam run --mrclam`` and ``bench/mrclam_report.py`` both take them from here."""
-    from importlib.resources import as_file, files
-
-    with as_file(files("twinslam.compare") / "datasets" / "mrclam.yaml") as path:
-        node = load_parameters(path, "mrclam_backends")
-    return {
-        "ekf": build(EkfConfig, node.get("ekf"), "mrclam_backends.ekf"),
-        "graph": build(GraphConfig, node.get("graph"), "mrclam_backends.graph"),
-        "keyframes": build(KeyframeConfig, node.get("keyframes"), "mrclam_backends.keyframes"),
-    }

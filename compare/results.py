@@ -28,7 +28,7 @@ from evo.tools import file_interface
 
 from twinslam.compare.metrics import Alignment, points_to_evo, truth_to_evo
 from twinslam.compare.report import Evaluation, evaluate, write_figures, write_html
-from twinslam.compare.runner import run_config
+from twinslam.compare.runner import load_recording, resolve, run_config
 from twinslam.frontend.errors import InputError
 from twinslam.frontend.types import Recording
 
@@ -126,14 +126,10 @@ def _replace(tmp: Path, out: Path) -> None:
 
 def run_labels(config: RunConfig) -> dict[str, Any]:
     """What the report states about the run next to its numbers."""
-    src = config.source
-    source = {
-        "world": f"simulated world {src.world} (seed {config.seed})",
-        "bag": f"bag {src.bag}",
-        "mrclam": f"MR.CLAM {src.mrclam} robot {src.robot}",
-    }[src.kind]
+    from twinslam.compare.sources import adapter
+
     return {
-        "source": source,
+        "source": adapter(config).description,
         "sensor": config.sensor,
         "association": config.association.policy,
         "seed": config.seed,
@@ -152,7 +148,9 @@ def execute(
 
     out = Path(out)
     check_output_folder(out)
-    result = run_config(config, recording=recording, progress=progress)
+    rec = recording if recording is not None else load_recording(config)
+    config = resolve(config, rec)
+    result = run_config(config, recording=rec, progress=progress)
     evaluation = evaluate(
         result,
         alignment=Alignment(config.metrics.alignment),

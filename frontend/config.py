@@ -201,3 +201,16 @@ def to_dict(obj: Any) -> Any:
         return obj.item()
     return obj
 
+
+
+def merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
+    """``base`` with ``over`` laid on top: mappings merge key by key, anything else in ``over``
+    (a value, a list, ``None``) replaces what ``base`` has.  Neither argument is changed."""
+    out: dict[str, Any] = dict(base)
+    for key, value in over.items():
+        below = out.get(key)
+        if isinstance(value, Mapping) and isinstance(below, Mapping):
+            out[key] = merge(below, value)
+        else:
+            out[key] = value
+    return out

@@ -30,9 +30,11 @@ class Detector(Protocol):
     def detect(self, scan: ScanSample) -> Any: ...
 
 
-def _noise_from_metadata(
+def noise_from_metadata(
     metadata: Mapping[str, Any], key: str, cls: type[Any], override: Any
 ) -> Any:
+    """``override`` if given, else the model the recording's metadata names under ``key``
+    (what a simulator or a bag's sidecar knew), else the model's defaults."""
     if override is not None:
         return override
     values = metadata.get(key)
@@ -68,13 +70,13 @@ class FrontEnd:
             raise ConfigError("sensor 'lidar' needs a cylinder detector")
         md = recording.metadata
         self.sensor = sensor
-        self.wheel_noise: WheelNoise = _noise_from_metadata(
+        self.wheel_noise: WheelNoise = noise_from_metadata(
             md, "wheel_noise", WheelNoise, wheel_noise
         )
-        self.velocity_noise: VelocityNoise = _noise_from_metadata(
+        self.velocity_noise: VelocityNoise = noise_from_metadata(
             md, "velocity_noise", VelocityNoise, velocity_noise
         )
-        self.landmark_noise: RangeBearingNoise = _noise_from_metadata(
+        self.landmark_noise: RangeBearingNoise = noise_from_metadata(
             md, "landmark_noise", RangeBearingNoise, landmark_noise
         )
         self._wheels = WheelOdometry(recording.robot, self.wheel_noise)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import enum
 import math
 from collections.abc import Collection, Iterator, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, TypeAlias, TypeVar
 
 import numpy as np
@@ -184,6 +184,19 @@ class Recording:
 
     def __iter__(self) -> Iterator[Sample]:
         return iter(self.samples)
+
+    def first(self, duration_s: float | None) -> Recording:
+        """The recording's first ``duration_s`` seconds (all of it for ``None``); a
+        ``truth_span_ns`` in the metadata is clipped to the same end."""
+        if duration_s is None:
+            return self
+        end_ns = self.start_ns + to_ns(duration_s)
+        metadata = dict(self.metadata)
+        span = metadata.get("truth_span_ns")
+        if span is not None:
+            metadata["truth_span_ns"] = (span[0], min(span[1], end_ns))
+        kept = tuple(s for s in self.samples if s.stamp_ns <= end_ns)
+        return replace(self, samples=kept, metadata=metadata)
 
 
 # --------------------------------------------------------------------------------------------

@@ -500,7 +500,7 @@ def test_shared_association_hands_the_ekf_decisions_to_the_graph() -> None:
         backends(),
         progress=False,
         batch=False,
-        shared_association=True,
+        association_from={"graph": "ekf"},
     )
     assert shared.shared_association
     ekf, graph = shared.estimators["ekf"], shared.estimators["graph"]

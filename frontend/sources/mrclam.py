@@ -29,12 +29,12 @@ and, shared by all robots, ``Landmark_Groundtruth.dat`` (subject #, x, y, x std,
 Times stay absolute (the files' Unix times), as integer nanoseconds: the files resolve 1 ms, so a
 time is rounded to the microsecond in float64 (exact at this magnitude) and then scaled to ns.
 
-What the estimators should see is :func:`prepare`'s output: the camera's systematic range error
-removed and the odometry re-stamped by its latency (:class:`CameraModel`, :class:`MrclamParams`,
-fitted on one robot and shipped as ``compare/datasets/mrclam.yaml``, loaded by
-:func:`load_mrclam_params`); :func:`observations` gives the range-dependent covariance and
-:func:`mrclam_policy` the association policies with the dataset's gates (known association gated
-against misread barcodes: :class:`GatedKnownPolicy`).
+:class:`MrclamSource` is the source adapter: it loads a robot and recommends a run-configuration
+overlay (``mrclam.yaml`` beside this module, :func:`recommended_parameters`): the camera's
+systematic range error and the odometry latency (``conditioning``, applied by
+:func:`twinslam.frontend.conditioning.prepare`), the fitted noise models, the start prior, the
+association gates (known association gated against misread barcodes) and careful rules, and the
+back-end options.  All of them are ordinary options of the run configuration, saved with a run.
 
 Every data line is checked: a missing or extra column, text in a number field, a non-finite
 number, a non-integer id, or a time going backwards raises one :class:`SourceError` naming the
@@ -45,39 +45,23 @@ refuses a file is the file scanned line by line (hand-written, to name the offen
 
 from __future__ import annotations
 
-import dataclasses
-import importlib.util
 import logging
-import math
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass
+from importlib.resources import as_file, files
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
-from twinslam.frontend.association import (
-    Association,
-    AssociationConfig,
-    AssociationPolicy,
-    KnownPolicy,
-    LandmarkBelief,
-    TentativePolicy,
-    innovations,
-    make_policy,
-)
-from twinslam.frontend.config import build, load_parameters, to_dict
-from twinslam.frontend.errors import ConfigError, SourceError
-from twinslam.frontend.measurements import observations_from_landmarks
-from twinslam.frontend.noise import RangeBearingNoise, VelocityNoise
+from twinslam.frontend.config import load_parameters
+from twinslam.frontend.errors import SourceError
 from twinslam.frontend.se2 import Pose2
 from twinslam.frontend.types import (
-    Decision,
     FloatArray,
     IntArray,
     LandmarkSample,
-    Observations,
     Recording,
     RobotDescription,
     Sample,
@@ -407,264 +391,46 @@ def read_mrclam(directory: Path | str, robot: int) -> Recording:
 
 
 # --------------------------------------------------------------------------------------------
-# dataset parameters: the camera's systematic range error, noise models, pre-filter
+# the source adapter
 # --------------------------------------------------------------------------------------------
 
-#: ROS 2 parameter-file node of the front-end parameters in ``mrclam.yaml``.
-PARAMS_NODE = "mrclam"
+#: The run-configuration overlay recommended for MR.CLAM, shipped beside this module.
+RECOMMENDED_FILE = "mrclam.yaml"
+
+
+def recommended_parameters() -> dict[str, Any]:
+    """The run-configuration overlay this source recommends (``mrclam.yaml`` beside this module,
+    node ``twinslam``, in the run configuration's own layout): the camera's range correction and
+    window and the odometry latency (``conditioning``), the fitted motion and measurement noise
+    (``noise``), the start prior (``initial_std``), the association gates and careful rules
+    (``association``) and the back-end options (``ekf``, ``graph``, ``keyframes``).  Every value
+    is an ordinary option: a run's saved ``config.yaml`` holds them all."""
+    with as_file(files(__package__) / RECOMMENDED_FILE) as path:
+        return load_parameters(path, "twinslam")
 
 
 @dataclass(frozen=True, slots=True)
-class CameraModel:
-    """The MR.CLAM camera's systematic range error and the window of trusted measurements.
+class MrclamSource:
+    """One robot of an MR.CLAM dataset folder as a data source."""
 
-    The range the camera reports is off by a fraction of itself that grows towards the edges of
-    the image: ``r_meas - r_true = r_meas (k0 + k2 b^2)`` with ``b`` the measured bearing,
-    ``k0 = range_scale_bias``, ``k2 = range_scale_bias_per_rad2`` (Dataset 6: ranges read ~2 %
-    long on the optical axis and up to ~12 % short at the image edge, |b| ~ 0.5 rad, which is
-    where the range errors over 0.5 m come from).  :func:`correct_ranges` inverts it:
-    ``r = r_meas (1 - k0 - k2 b^2)``.
+    directory: str
+    robot: int
+    duration_s: float | None = None
 
-    Measurements with ``|b| > max_abs_bearing_rad`` or a range outside
-    ``[min_range_m, max_range_m]`` (after correction) are dropped before any back end sees them.
-    """
+    #: the map frame's wall directions are not known to this source
+    compass_reference_rad: ClassVar[float | None] = None
 
-    range_scale_bias: float = 0.0
-    range_scale_bias_per_rad2: float = 0.0
-    max_abs_bearing_rad: float = math.pi
-    min_range_m: float = 0.0
-    max_range_m: float = 1000.0
+    @staticmethod
+    def recommended() -> dict[str, Any]:
+        return recommended_parameters()
 
-    def __post_init__(self) -> None:
-        for name in ("range_scale_bias", "range_scale_bias_per_rad2"):
-            value = getattr(self, name)
-            if not math.isfinite(value):
-                raise ConfigError(f"CameraModel.{name} must be a finite number, got {value!r}")
-        if not 0 < self.max_abs_bearing_rad <= math.pi:
-            raise ConfigError(
-                "CameraModel.max_abs_bearing_rad must be in (0, pi], "
-                f"got {self.max_abs_bearing_rad!r}"
-            )
-        edge = self.max_abs_bearing_rad
-        factor = 1.0 - self.range_scale_bias - self.range_scale_bias_per_rad2 * edge * edge
-        if not 0.5 <= factor <= 1.5 or not 0.5 <= 1.0 - self.range_scale_bias <= 1.5:
-            raise ConfigError(
-                "CameraModel: the range correction factor must stay within [0.5, 1.5] over "
-                f"|bearing| <= max_abs_bearing_rad (it is {factor:.3f} at {edge:.3f} rad)"
-            )
-        if not 0 <= self.min_range_m < self.max_range_m:
-            raise ConfigError(
-                "CameraModel: need 0 <= min_range_m < max_range_m, got "
-                f"{self.min_range_m}, {self.max_range_m}"
-            )
+    def load(self) -> Recording:
+        return read_mrclam(self.directory, self.robot).first(self.duration_s)
 
+    @property
+    def run_name(self) -> str:
+        return f"{Path(self.directory).name}-robot{self.robot}"
 
-@dataclass(frozen=True, slots=True)
-class InitialPrior:
-    """Standard deviations of the start pose (the first Vicon pose) handed to the back ends."""
-
-    position_std_m: float = 0.01
-    heading_std_rad: float = 0.01
-
-    def __post_init__(self) -> None:
-        for name in ("position_std_m", "heading_std_rad"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ConfigError(f"InitialPrior.{name} must be positive, got {value!r}")
-
-    def cov(self) -> FloatArray:
-        """The 3x3 world-frame ``[x, y, theta]`` covariance."""
-        p, h = self.position_std_m**2, self.heading_std_rad**2
-        return np.diag([p, p, h])
-
-
-@dataclass(frozen=True, slots=True)
-class CarefulAssociation:
-    """Unknown association's extra rules on this data (:class:`TentativePolicy`); off by default.
-
-    ``frame_range_std_per_m`` / ``frame_bearing_std_rad`` are the *per-frame* measurement
-    noise (the residual spread of one camera frame, without the time-correlation inflation of
-    ``measurement``): they tell two landmarks seen side by side in one frame apart.
-    """
-
-    enabled: bool = False
-    ambiguity_margin_d2: float = 4.0
-    ambiguity_radius_m: float = 0.5
-    distinct_d2: float = 16.0
-    confirmations: int = 3
-    window_s: float = 2.0
-    candidate_radius_m: float = 0.15
-    frame_range_std_per_m: float = 0.010
-    frame_bearing_std_rad: float = 0.0097
-    rigid_tolerance_m: float = 0.3
-    rigid_tolerance_per_m: float = 0.05
-    new_min_distance_m: float = 0.0
-
-
-@dataclass(frozen=True, slots=True)
-class MrclamParams:
-    """The front-end parameters of MR.CLAM runs, one set for every robot (``mrclam.yaml``).
-
-    ``odometry_latency_s``: the logged velocity commands lead the motion Vicon sees by this much
-    (the robot executes a command ~0.2 s after it is logged); :func:`prepare` re-stamps every
-    velocity sample ``t -> t + latency`` so that odometry and camera agree on when the robot
-    turned.  Without it the predicted heading at a camera frame is ahead by ``w * latency``
-    (~0.05 rad at 0.3 rad/s, eight times the bearing noise) and a filter turns over-confident.
-    """
-
-    odometry_latency_s: float = 0.0
-    motion: VelocityNoise = dataclasses.field(default_factory=VelocityNoise)
-    measurement: RangeBearingNoise = dataclasses.field(default_factory=RangeBearingNoise)
-    camera: CameraModel = dataclasses.field(default_factory=CameraModel)
-    initial: InitialPrior = dataclasses.field(default_factory=InitialPrior)
-    association: AssociationConfig = dataclasses.field(default_factory=AssociationConfig)
-    careful: CarefulAssociation = dataclasses.field(default_factory=CarefulAssociation)
-
-    def __post_init__(self) -> None:
-        lat = self.odometry_latency_s
-        if not (math.isfinite(lat) and 0 <= lat <= 2.0):
-            raise ConfigError(f"MrclamParams.odometry_latency_s must be in [0, 2] s, got {lat!r}")
-
-
-def default_params_path() -> Path:
-    """``mrclam.yaml`` as shipped: package data of ``twinslam.compare`` (``datasets/``).
-
-    Only the file's location is looked up (:func:`importlib.util.find_spec`); nothing of the
-    comparison layer is imported.
-    """
-    spec = importlib.util.find_spec("twinslam.compare")
-    if spec is None or not spec.submodule_search_locations:
-        raise ConfigError("cannot locate the twinslam.compare package data (datasets/mrclam.yaml)")
-    return Path(next(iter(spec.submodule_search_locations))) / "datasets" / "mrclam.yaml"
-
-
-def load_mrclam_params(path: Path | str | None = None) -> MrclamParams:
-    """The ``mrclam`` node of a ROS 2 parameter file (default: the shipped ``mrclam.yaml``)."""
-    p = default_params_path() if path is None else Path(path)
-    values = load_parameters(p, PARAMS_NODE)
-    try:
-        return build(MrclamParams, values, PARAMS_NODE)
-    except ConfigError as exc:
-        raise ConfigError(f"{p}: {exc}") from exc
-
-
-def correct_ranges(range_m: FloatArray, bearing_rad: FloatArray, camera: CameraModel) -> FloatArray:
-    """Ranges with the camera's systematic error removed: ``r_meas (1 - k0 - k2 b^2)``."""
-    r = np.asarray(range_m, dtype=np.float64)
-    b = np.asarray(bearing_rad, dtype=np.float64)
-    out: FloatArray = r * (1.0 - camera.range_scale_bias - camera.range_scale_bias_per_rad2 * b * b)
-    return out
-
-
-def condition(sample: LandmarkSample, camera: CameraModel) -> tuple[LandmarkSample | None, int]:
-    """Range correction and pre-filter of one sample: the kept part (or None) and the drop count."""
-    r = correct_ranges(sample.range_m, sample.bearing_rad, camera)
-    b = np.asarray(sample.bearing_rad, dtype=np.float64)
-    keep = (np.abs(b) <= camera.max_abs_bearing_rad) & (r >= camera.min_range_m)
-    keep &= r <= camera.max_range_m
-    dropped = int((~keep).sum())
-    if not keep.any():
-        return None, dropped
-    ids = None if sample.ids is None else sample.ids[keep]
-    return LandmarkSample(sample.stamp_ns, ids, r[keep], b[keep]), dropped
-
-
-def prepare(recording: Recording, params: MrclamParams) -> Recording:
-    """The recording as the estimators should see it: camera model and odometry latency applied.
-
-    Every landmark sample goes through :func:`condition`; every velocity sample is re-stamped
-    ``t + odometry_latency_s`` (the samples are re-sorted, truth and camera stamps unchanged;
-    a command re-stamped past the end of the recording's last stamp is kept).
-    ``metadata["counts"]["prefilter_dropped"]`` counts the measurements the window dropped and
-    ``metadata["mrclam_params"]`` holds the effective parameters.
-    """
-    shift_ns = round(params.odometry_latency_s * 1e9)
-    keyed: list[tuple[int, int, Sample]] = []
-    dropped = 0
-    for s in recording.samples:
-        if isinstance(s, LandmarkSample):
-            kept, n = condition(s, params.camera)
-            dropped += n
-            if kept is not None:
-                keyed.append((kept.stamp_ns, 1, kept))
-        elif isinstance(s, VelocitySample):
-            if shift_ns:
-                s = VelocitySample(s.stamp_ns + shift_ns, s.v_m_s, s.w_rad_s)
-            keyed.append((s.stamp_ns, 0, s))
-        else:
-            keyed.append((s.stamp_ns, 2, s))
-    keyed.sort(key=lambda item: (item[0], item[1]))
-    samples = [s for _, _, s in keyed]
-    metadata = dict(recording.metadata)
-    counts = dict(metadata.get("counts", {}))
-    counts["prefilter_dropped"] = dropped
-    metadata["counts"] = counts
-    metadata["mrclam_params"] = to_dict(params)
-    return dataclasses.replace(recording, samples=tuple(samples), metadata=metadata)
-
-
-def observations(sample: LandmarkSample, params: MrclamParams) -> Observations:
-    """A prepared landmark sample as observations with the range-dependent covariance."""
-    return observations_from_landmarks(sample, params.measurement)
-
-
-class GatedKnownPolicy:
-    """Known association from the barcodes, with a Mahalanobis gate against misread barcodes.
-
-    The camera now and then reads a barcode wrongly (Dataset 6: bearings off by up to 3 rad
-    against the landmark the barcode names).  Each ``MATCHED`` decision of :class:`KnownPolicy`
-    is checked: with ``d2 = y^T S^-1 y`` of the observation against the landmark its barcode
-    names, ``d2 > gate_d2`` makes it ``REJECTED``.  ``NEW`` decisions (a first sighting) pass.
-    """
-
-    name = "known"
-
-    def __init__(self, gate_d2: float) -> None:
-        if not (math.isfinite(gate_d2) and gate_d2 > 0):
-            raise ConfigError(f"GatedKnownPolicy: gate_d2 must be positive, got {gate_d2!r}")
-        self.gate_d2 = gate_d2
-        self._known = KnownPolicy()
-
-    def associate(self, observations: Observations, belief: LandmarkBelief) -> list[Association]:
-        chosen = self._known.associate(observations, belief)
-        if len(belief) == 0:
-            return chosen
-        d2 = innovations(observations, belief).d2
-        column = {int(lid): j for j, lid in enumerate(belief.landmark_ids)}
-        out = []
-        for a in chosen:
-            if a.decision is Decision.MATCHED and a.landmark_id is not None:
-                dist = float(d2[a.index, column[a.landmark_id]])
-                decision = Decision.MATCHED if dist <= self.gate_d2 else Decision.REJECTED
-                a = Association(a.index, decision, a.landmark_id, dist)
-            out.append(a)
-        return out
-
-
-def mrclam_policy(name: str, params: MrclamParams) -> AssociationPolicy:
-    """The association policy ``name`` with the dataset's gates: ``known`` is
-    :class:`GatedKnownPolicy` at ``association.match_gate_d2``; the others are the front end's
-    policies (:func:`~twinslam.frontend.association.make_policy`) with ``params.association``,
-    wrapped in :class:`~twinslam.frontend.association.TentativePolicy` when ``careful.enabled``."""
-    if name == "known":
-        return GatedKnownPolicy(params.association.match_gate_d2)
-    inner = make_policy(build(AssociationConfig, {**to_dict(params.association), "policy": name}))
-    c = params.careful
-    if not c.enabled:
-        return inner
-    return TentativePolicy(
-        inner,
-        match_gate_d2=params.association.match_gate_d2,
-        new_gate_d2=params.association.new_gate_d2,
-        frame_noise_range_std_per_m=c.frame_range_std_per_m,
-        frame_noise_bearing_std_rad=c.frame_bearing_std_rad,
-        ambiguity_margin_d2=c.ambiguity_margin_d2,
-        ambiguity_radius_m=c.ambiguity_radius_m,
-        distinct_d2=c.distinct_d2,
-        confirmations=c.confirmations,
-        window_s=c.window_s,
-        candidate_radius_m=c.candidate_radius_m,
-        rigid_tolerance_m=c.rigid_tolerance_m,
-        rigid_tolerance_per_m=c.rigid_tolerance_per_m,
-        new_min_distance_m=c.new_min_distance_m,
-    )
+    @property
+    def description(self) -> str:
+        return f"MR.CLAM {self.directory} robot {self.robot}"

@@ -1,0 +1,85 @@
+"""The data sources the runner knows, each an adapter (:class:`SourceAdapter`).
+
+One table maps a :class:`SourceConfig`'s kind to its adapter; the runner and the configuration
+ask the table, never the kind: :func:`recommended` gives the overlay a source recommends (laid
+beneath a run's own options when the configuration is built) and :func:`adapter` the adapter that
+loads the recording.  A new source is one adapter and one row here.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+from twinslam.frontend.sources.base import SourceAdapter
+
+if TYPE_CHECKING:
+    from twinslam.compare.config import RunConfig, SourceConfig
+
+
+def _world(config: RunConfig) -> SourceAdapter:
+    from twinslam.sim.source import WorldSource
+
+    src = config.source
+    assert src.world is not None
+    return WorldSource(src.world, config.seed, src.duration_s, config.noise.sim)
+
+
+def _bag(config: RunConfig) -> SourceAdapter:
+    from twinslam.frontend.sources.bag_source import BagSource
+
+    src = config.source
+    assert src.bag is not None
+    return BagSource(src.bag, src.scan_topic, src.odom_topic, src.robot_yaml, src.duration_s)
+
+
+def _mrclam(config: RunConfig) -> SourceAdapter:
+    from twinslam.frontend.sources.mrclam import MrclamSource
+
+    src = config.source
+    assert src.mrclam is not None
+    assert src.robot is not None
+    return MrclamSource(src.mrclam, src.robot, src.duration_s)
+
+
+def _world_overlay() -> dict[str, Any]:
+    from twinslam.sim.source import WorldSource
+
+    return WorldSource.recommended()
+
+
+def _bag_overlay() -> dict[str, Any]:
+    from twinslam.frontend.sources.bag_source import BagSource
+
+    return BagSource.recommended()
+
+
+def _mrclam_overlay() -> dict[str, Any]:
+    from twinslam.frontend.sources.mrclam import MrclamSource
+
+    return MrclamSource.recommended()
+
+
+@dataclass(frozen=True, slots=True)
+class _Entry:
+    build: Callable[[RunConfig], SourceAdapter]
+    overlay: Callable[[], dict[str, Any]]
+
+
+#: every source kind of :class:`SourceConfig` and its adapter (imported on first use)
+SOURCES: Mapping[str, _Entry] = {
+    "world": _Entry(_world, _world_overlay),
+    "bag": _Entry(_bag, _bag_overlay),
+    "mrclam": _Entry(_mrclam, _mrclam_overlay),
+}
+
+
+def recommended(source: SourceConfig) -> dict[str, Any]:
+    """The configuration overlay ``source``'s adapter recommends (a mapping, maybe empty)."""
+    return SOURCES[source.kind].overlay()
+
+
+def adapter(config: RunConfig) -> SourceAdapter:
+    """The adapter that loads ``config.source``."""
+    return SOURCES[config.source.kind].build(config)
