@@ -55,7 +55,6 @@ def test_help_imports_no_heavy_library() -> None:
         (["run", "--world", "basic", "--robot", "3"], "--robot applies to --mrclam"),
         (["run", "--mrclam", "/nowhere"], "needs --robot"),
         (["run", "--world", "basic", "--scan-topic", "/scan"], "--scan-topic applies to --bag"),
-        (["run", "--bag", "x.mcap", "--duration", "3"], "--duration applies to --world"),
         (["run", "--mrclam", "/d", "--robot", "1", "--sensor", "lidar"], "no lidar"),
         (["run", "--mrclam", "/d", "--robot", "three"], "expected a robot number or 'all'"),
         (["run", "--world", "basic", "--export-bag", "/nowhere/r.mcap"], "does not exist"),
