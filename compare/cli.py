@@ -35,7 +35,7 @@ log = logging.getLogger("twinslam")
 
 EXIT_ERROR = 2
 
-#: The embedded default of ``twinslam demo`` (DESIGN.md: the user's main job on one world).
+#: What ``twinslam demo`` runs: both back ends on one simulated world with lidar cylinders.
 DEMO_WORLD = "landmark_field"
 DEMO_SENSOR: Final = "lidar"
 DEMO_ASSOCIATION: Final = "mahalanobis"
@@ -82,7 +82,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--compass",
         action="store_true",
-        help="structural compass: heading updates from the walls in every scan (seed 002)",
+        help="structural compass: heading updates from the walls in every scan (Manhattan world)",
     )
     run.add_argument("--export-bag", type=Path, help="also write a result bag (MCAP)")
     run.add_argument("--scan-topic", help="bag: LaserScan topic")

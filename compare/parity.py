@@ -4,8 +4,8 @@ For the final poses, ``d = [dx, dy, wrap(dtheta)]`` (second minus first, map fra
 Mahalanobis distances ``sqrt(d^T P_a^-1 d)`` under each estimator's own pose covariance.  For the
 maps, landmarks are paired by id where both back ends share ids (known or shared association)
 and otherwise by Hungarian assignment on distance with a gate; per pair the distance [m] and
-``sqrt(d^T P^-1 d)`` under each one's landmark covariance.  DESIGN.md, "Parity, precisely",
-item 2: with known association and low noise these stay a small fraction of a sigma.
+``sqrt(d^T P^-1 d)`` under each one's landmark covariance.  With known association and low
+noise these stay a small fraction of a sigma.
 """
 
 from __future__ import annotations

@@ -40,12 +40,11 @@ class LineConfig:
 
     - ``max_gap_m``: consecutive points farther apart than this start a new run.
     - ``split_distance_m``: split a run where a point lies farther than this from the chord.
-    - ``min_points``, ``min_length_m``: smaller segments are dropped (seed 002 drops segments
-      with fewer than 10 points or shorter than 35 mm; cylinders of up to 0.1 m radius give
-      arcs shorter than the default 0.3 m, so they never become walls).
+    - ``min_points``, ``min_length_m``: smaller segments are dropped (cylinders of up to
+      0.1 m radius give arcs shorter than the default 0.3 m, so they never become walls).
     - ``max_rms_m``: a segment whose fit residual RMS exceeds this is not a line.
     - ``corner_gap_m``: two segments whose nearest ends are within this distance meet at a
-      corner (seed 002: 350 mm); ``corner_min_angle_rad``: and cross at least this steeply.
+      corner; ``corner_min_angle_rad``: and cross at least this steeply.
     - ``range_std_m``: the scanner's range noise, the floor of the residual variance.
     """
 
@@ -263,20 +262,19 @@ class LineExtractor:
 
 @dataclass(frozen=True, slots=True)
 class CompassConfig:
-    """The structural compass (seed 002, section 5.2.2).
+    """The structural compass: in a Manhattan world (walls parallel or perpendicular, Coughlan
+    & Yuille, ICCV 1999) every wall's direction measures the robot's heading modulo 90 degrees.
 
     - ``reference_rad``: the map-frame angle of one wall normal.  ``None`` (the default) takes
-      it from the first wall seen, as the seed does; give it where the map's wall directions are
-      known, e.g. ``0`` for the simulator's axis-aligned arena.  A reference taken from one wall
+      it from the first wall seen; give it where the map's wall directions are known, e.g.
+      ``0`` for the simulator's axis-aligned arena.  A reference taken from one wall
       carries that wall's error (and the heading error of the moment) as a bias into every later
       compass update, which the update models as independent noise: on ``basic`` with the fake
       sensor it raised the EKF's mean position NEES from 1.2 (reference 0) to 3.6.
     - ``min_length_m``: only walls this long vote.
-    - ``gate``: squared Mahalanobis gate of a heading innovation.  The seed uses 500, which
-      accepts anything within the same quadrant; the default is the 99.9 % chi-square bound
-      for one degree of freedom.
-    - ``bearing_std_floor_rad``: the smallest standard deviation a wall's heading is given
-      (seed 002: 0.01 rad).
+    - ``gate``: squared Mahalanobis gate of a heading innovation; the default is the 99.9 %
+      chi-square bound for one degree of freedom.
+    - ``bearing_std_floor_rad``: the smallest standard deviation a wall's heading is given.
     """
 
     reference_rad: float | None = None

@@ -1,4 +1,4 @@
-"""The noise models, each defined once, physically (DESIGN.md, "Contracts").
+"""The noise models, each defined once, physically.
 
 The simulator draws its errors from these numbers and every back end derives its own form
 (EKF process noise, GTSAM noise models) from the same objects, so that all solve one problem.

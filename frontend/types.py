@@ -1,4 +1,4 @@
-"""The sample and measurement types that flow between parts (DESIGN.md, "Data flow").
+"""The sample and measurement types that flow between parts (docs/design.md, "Data flow").
 
 Time is integer nanoseconds (``stamp_ns``) everywhere.  Arrays are float64 numpy arrays; every
 type here is a frozen dataclass, so that what one part hands another cannot change under it.
