@@ -22,6 +22,10 @@ FloatArray = NDArray[np.float64]
 SYMMETRY_RTOL = 1e-9
 
 
+def _field(owner: str, name: str) -> str:
+    return f"{owner}.{name}" if owner else name
+
+
 def _is_number(value: Any) -> bool:
     return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
 
@@ -35,7 +39,7 @@ def require_positive(
         ok = _is_number(value) and value > 0 and (allow_inf or math.isfinite(value))
         if not ok or math.isnan(value):
             what = "a positive number" + (" (or .inf)" if allow_inf else "")
-            raise error(f"{owner}.{name} must be {what}, got {value!r}")
+            raise error(f"{_field(owner, name)} must be {what}, got {value!r}")
 
 
 def require_nonnegative(
@@ -47,14 +51,14 @@ def require_nonnegative(
         ok = _is_number(value) and value >= 0 and (allow_inf or math.isfinite(value))
         if not ok or math.isnan(value):
             what = "a number >= 0" + (" (or .inf)" if allow_inf else "")
-            raise error(f"{owner}.{name} must be {what}, got {value!r}")
+            raise error(f"{_field(owner, name)} must be {what}, got {value!r}")
 
 
 def require_finite(owner: str, *, error: type[TwinslamError] = ConfigError, **values: Any) -> None:
     """Each of ``values`` is a finite number."""
     for name, value in values.items():
         if not (_is_number(value) and math.isfinite(value)):
-            raise error(f"{owner}.{name} must be a finite number, got {value!r}")
+            raise error(f"{_field(owner, name)} must be a finite number, got {value!r}")
 
 
 def require_fraction(
@@ -67,7 +71,7 @@ def require_fraction(
         ok = ok and (value > 0 if open_low else value >= 0)
         if not ok:
             interval = "(0, 1]" if open_low else "[0, 1]"
-            raise error(f"{owner}.{name} must be in {interval}, got {value!r}")
+            raise error(f"{_field(owner, name)} must be in {interval}, got {value!r}")
 
 
 def check_covariance(

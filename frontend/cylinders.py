@@ -60,6 +60,7 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 from numpy.typing import NDArray
 
+from twinslam.frontend.checks import require_nonnegative
 from twinslam.frontend.errors import ConfigError, InputError
 from twinslam.frontend.se2 import wrap_angles
 from twinslam.frontend.types import FloatArray, IntArray, Observations, RobotDescription, ScanSample
@@ -173,10 +174,7 @@ class DetectorConfig:
             value = getattr(self, f.name)
             if (value is None and f.name == "known_radius_m") or f.name == "radius_from_beam_width":
                 continue
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ConfigError(f"DetectorConfig.{f.name} must be a number, got {value!r}")
-            if not math.isfinite(value) or value < 0:
-                raise ConfigError(f"DetectorConfig.{f.name} must be finite and >= 0, got {value!r}")
+            require_nonnegative("DetectorConfig", **{f.name: value})
         if not isinstance(self.max_missing_beams, int):
             raise ConfigError("DetectorConfig.max_missing_beams must be an integer")
         if not isinstance(self.min_points, int) or self.min_points < 3:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from twinslam.frontend.checks import require_positive
 from twinslam.frontend.errors import ConfigError, InputError
 from twinslam.frontend.se2 import Pose2, Twist2D, integrate_twist
 
@@ -48,10 +49,9 @@ class DiffDrive:
     ticks_per_rev: int = TB3_TICKS_PER_REV
 
     def __post_init__(self) -> None:
-        for name in ("wheel_radius_m", "track_width_m"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ConfigError(f"DiffDrive.{name} must be a positive number, got {value!r}")
+        require_positive(
+            "DiffDrive", wheel_radius_m=self.wheel_radius_m, track_width_m=self.track_width_m
+        )
         if not (isinstance(self.ticks_per_rev, int) and self.ticks_per_rev > 0):
             raise ConfigError(
                 f"DiffDrive.ticks_per_rev must be a positive integer, got {self.ticks_per_rev!r}"

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from twinslam.frontend.checks import require_positive
 from twinslam.frontend.errors import ConfigError, InputError
 from twinslam.frontend.se2 import Pose2, wrap_angle
 from twinslam.frontend.types import FloatArray, Observations, RobotDescription, ScanSample
@@ -58,10 +59,14 @@ class LineConfig:
     range_std_m: float = 0.01
 
     def __post_init__(self) -> None:
-        for name in ("max_gap_m", "split_distance_m", "min_length_m", "max_rms_m", "range_std_m"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ConfigError(f"LineConfig.{name} must be positive, got {value!r}")
+        require_positive(
+            "LineConfig",
+            max_gap_m=self.max_gap_m,
+            split_distance_m=self.split_distance_m,
+            min_length_m=self.min_length_m,
+            max_rms_m=self.max_rms_m,
+            range_std_m=self.range_std_m,
+        )
         if self.min_points < 3:
             raise ConfigError(f"LineConfig.min_points must be >= 3, got {self.min_points}")
 

@@ -6,20 +6,19 @@ The simulator draws its errors from these numbers and every back end derives its
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from twinslam.frontend.checks import require_fraction
+from twinslam.frontend.checks import require_fraction, require_nonnegative
 from twinslam.frontend.errors import ConfigError
 from twinslam.frontend.types import FloatArray
 
 
 def _check_nonnegative(owner: str, **values: float) -> None:
-    for name, value in values.items():
-        if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-            raise ConfigError(f"{owner}.{name} must be a finite number >= 0, got {value!r}")
+    checked: dict[str, Any] = dict(values)
+    require_nonnegative(owner, **checked)
 
 
 @dataclass(frozen=True, slots=True)

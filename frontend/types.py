@@ -7,7 +7,6 @@ type here is a frozen dataclass, so that what one part hands another cannot chan
 from __future__ import annotations
 
 import enum
-import math
 from collections.abc import Collection, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, TypeAlias, TypeVar
@@ -15,7 +14,7 @@ from typing import Any, TypeAlias, TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
-from twinslam.frontend.checks import check_covariances_2x2
+from twinslam.frontend.checks import check_covariances_2x2, require_positive
 from twinslam.frontend.diffdrive import (
     TB3_COLLISION_RADIUS_M,
     TB3_LIDAR_X_M,
@@ -63,9 +62,7 @@ class RobotDescription:
 
     def __post_init__(self) -> None:
         self.drive()  # validates radius, track and ticks
-        r = self.collision_radius_m
-        if not (math.isfinite(r) and r > 0):
-            raise ConfigError(f"robot.collision_radius_m must be positive, got {r!r}")
+        require_positive("robot", collision_radius_m=self.collision_radius_m)
 
     def drive(self) -> DiffDrive:
         return DiffDrive(self.wheel_radius_m, self.track_width_m, self.ticks_per_rev)

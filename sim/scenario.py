@@ -30,10 +30,11 @@ import math
 from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
+from twinslam.frontend.checks import require_finite, require_nonnegative, require_positive
 from twinslam.frontend.config import build, dump_parameters, load_parameters, to_dict
 from twinslam.frontend.diffdrive import TB3_MOTOR_CMD_MAX, TB3_MOTOR_CMD_RAD_S
 from twinslam.frontend.errors import ConfigError
@@ -46,15 +47,13 @@ NODE = "twinslam_sim"
 
 
 def _positive(owner: str, **values: float) -> None:
-    for name, value in values.items():
-        if not (math.isfinite(value) and value > 0):
-            raise ConfigError(f"{owner}{name} must be a positive number, got {value!r}")
+    checked: dict[str, Any] = dict(values)
+    require_positive(owner.rstrip("."), **checked)
 
 
 def _nonnegative(owner: str, **values: float) -> None:
-    for name, value in values.items():
-        if not (math.isfinite(value) and value >= 0):
-            raise ConfigError(f"{owner}{name} must be a finite number >= 0, got {value!r}")
+    checked: dict[str, Any] = dict(values)
+    require_nonnegative(owner.rstrip("."), **checked)
 
 
 # --------------------------------------------------------------------------------------------
@@ -79,9 +78,7 @@ class Arena:
     def __post_init__(self) -> None:
         _positive("", x_length_m=self.x_length_m, y_length_m=self.y_length_m)
         _nonnegative("", wall_thickness_m=self.wall_thickness_m)
-        for name in ("center_x_m", "center_y_m"):
-            if not math.isfinite(getattr(self, name)):
-                raise ConfigError(f"{name} must be finite")
+        require_finite("", center_x_m=self.center_x_m, center_y_m=self.center_y_m)
 
     @property
     def bounds(self) -> tuple[float, float, float, float]:

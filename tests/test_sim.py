@@ -350,7 +350,11 @@ def test_fake_sensor_noise_follows_range_bearing_noise() -> None:
         statistic = float(np.sum(err**2) / sigma**2)
         assert stats.chi2.ppf(0.0005, n) < statistic < stats.chi2.ppf(0.9995, n)
     assert rec.metadata["landmark_noise"] == {
-        "range_std_m": 0.02, "bearing_std_rad": 0.03, "range_std_per_m": 0.01
+        "range_std_m": 0.02,
+        "bearing_std_rad": 0.03,
+        "range_std_per_m": 0.01,
+        "single_range_variance_fraction": 1.0,
+        "single_bearing_variance_fraction": 1.0,
     }
 
 
