@@ -10,6 +10,7 @@ import io
 import re
 import shlex
 import sys
+import typing
 from pathlib import Path
 from types import ModuleType
 
@@ -48,19 +49,38 @@ def test_configuration_reference_is_current() -> None:
     assert current == expected, "docs/configuration.md is stale: run python tools/config_doc.py"
 
 
-def test_configuration_reference_lists_every_option() -> None:
+def _plain(text: str) -> str:
+    text = re.sub(r":[a-z]+:`~?([^`]+)`", r"\1", text).replace("\\|", "|")
+    return " ".join(text.replace("`", "").split())
+
+
+def test_configuration_reference_lists_every_option_with_its_docstring() -> None:
+    import dataclasses
+    import inspect
+
     doc = _config_doc()
     from twinslam.compare.config import RunConfig
 
-    paths = [r.path for s in doc.sections(RunConfig, RunConfig()) for r in s.rows]
+    sections = list(doc.sections(RunConfig, RunConfig()))
+    paths = [r.path for s in sections for r in s.rows]
     assert len(paths) == len(set(paths))
-    for option in ("seed", "association.policy", "ekf.jacobians", "graph.batch_max_iterations",
-                   "noise.landmark.range_std_m", "compass.gate", "source.world"):
-        assert option in paths
-    text = doc.render()
-    # a documented field carries its docstring's words; an undocumented one an empty cell
-    assert "| `association.match_gate_d2` | float | `16.0` | `match_gate_d2 = 16`" in text
-    assert "| `graph.batch_max_iterations` | int | `100` | Levenberg-Marquardt" in text
+    # every leaf field of the tree has its row: count them independently of the generator
+    leaves = [
+        f"{s.path}.{f.name}" if s.path else f.name
+        for s in sections
+        for f in dataclasses.fields(s.cls)
+        if f.init and doc._dataclass_of(typing.get_type_hints(s.cls)[f.name]) is None
+    ]
+    assert set(leaves) <= set(paths)
+    assert {"seed", "association.policy", "ekf.jacobians", "source.world"} <= set(paths)
+    described = 0
+    for section in sections:
+        owner = _plain(inspect.cleandoc(section.cls.__doc__ or ""))
+        for row in section.rows:
+            if row.description:  # quoted from the owner's docstring, never invented
+                described += 1
+                assert _plain(row.description).rstrip(".;")[:60] in owner, row.path
+    assert described > len(paths) // 2
 
 
 def test_check_mode_fails_on_a_stale_file(tmp_path: Path) -> None:
