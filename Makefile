@@ -20,7 +20,7 @@ demo: $(STAMP)
 test: lint typecheck pytest
 
 lint: $(STAMP)
-	$(BIN)/ruff check $(PACKAGES) tests bench
+	$(BIN)/ruff check $(PACKAGES) tests bench tools
 
 # mypy sees the packages under their installed names (twinslam.<folder>) through a link tree.
 typecheck: $(STAMP)
