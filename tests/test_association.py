@@ -6,9 +6,11 @@ from __future__ import annotations
 
 import itertools
 import math
+from typing import Any
 
 import numpy as np
 import pytest
+from beliefs import belief_from_state
 from scipy.stats import chi2
 
 from twinslam.frontend.association import (
@@ -18,7 +20,6 @@ from twinslam.frontend.association import (
     LandmarkBelief,
     MahalanobisPolicy,
     NearestPolicy,
-    belief_from_state,
     innovations,
     make_policy,
 )
@@ -30,6 +31,8 @@ from twinslam.frontend.types import Decision, FloatArray, Observations
 SIGMA_R = 0.02
 SIGMA_B = 0.01
 R_OBS = np.diag([SIGMA_R**2, SIGMA_B**2])
+#: the shipped association settings
+DEFAULTS = AssociationConfig()
 
 
 def observe(pose: Pose2, points: FloatArray, *, ids: list[int] | None = None) -> Observations:
@@ -145,7 +148,7 @@ def test_nearest_picks_the_nearer_of_two_landmarks_in_the_threshold() -> None:
     pose = Pose2(0.5, 0.2, 0.3)
     bel = belief(pose, [[2.0, 1.0], [2.2, 1.0]])
     obs = observe(pose, [[2.14, 1.02]])
-    (a,) = NearestPolicy(0.3).associate(obs, bel)
+    (a,) = NearestPolicy(AssociationConfig(nearest_max_distance_m=0.3)).associate(obs, bel)
     assert (a.decision, a.landmark_id) == (Decision.MATCHED, 11)
     assert a.distance == pytest.approx(math.hypot(0.06, 0.02), abs=1e-9)
 
@@ -154,7 +157,7 @@ def test_nearest_spurious_far_detection_is_new_and_a_close_new_landmark_is_merge
     pose = Pose2.identity()
     bel = belief(pose, [[2.0, 0.0]])
     obs = observe(pose, [[0.0, 1.5], [2.2, 0.0], [2.5, 0.0]])
-    out = NearestPolicy(0.3).associate(obs, bel)
+    out = NearestPolicy(AssociationConfig(nearest_max_distance_m=0.3)).associate(obs, bel)
     # far spurious detection -> new; a real new cylinder 0.2 m from a mapped one is merged
     # into it (the known limitation of a Euclidean threshold); 0.5 m away -> new
     assert decisions(out) == [(Decision.NEW, None), (Decision.MATCHED, 10), (Decision.NEW, None)]
@@ -163,7 +166,8 @@ def test_nearest_spurious_far_detection_is_new_and_a_close_new_landmark_is_merge
 
 def test_nearest_with_an_empty_map_makes_everything_new() -> None:
     bel = belief(Pose2.identity(), np.zeros((0, 2)))
-    out = NearestPolicy().associate(observe(Pose2.identity(), [[1.0, 0.0], [0.0, 1.0]]), bel)
+    obs = observe(Pose2.identity(), [[1.0, 0.0], [0.0, 1.0]])
+    out = NearestPolicy(DEFAULTS).associate(obs, bel)
     assert decisions(out) == [(Decision.NEW, None), (Decision.NEW, None)]
 
 
@@ -178,7 +182,7 @@ def test_mahalanobis_two_landmarks_in_the_gate_takes_the_smaller_d2() -> None:
     obs = observe(pose, [[2.0, 0.05]])
     d2 = innovations(obs, bel).d2[0]
     assert (d2 < 16).all()  # both are in the gate
-    (a,) = MahalanobisPolicy().associate(obs, bel)
+    (a,) = MahalanobisPolicy(DEFAULTS).associate(obs, bel)
     assert (a.decision, a.landmark_id) == (Decision.MATCHED, 11)
     assert a.distance == pytest.approx(float(d2.min()))
 
@@ -190,14 +194,14 @@ def test_mahalanobis_is_one_to_one_where_greedy_would_double_assign() -> None:
     obs = observe(pose, [[2.0, 0.02], [2.0, 0.07]])
     d2 = innovations(obs, bel).d2
     assert np.argmin(d2, axis=1).tolist() == [0, 0]
-    out = MahalanobisPolicy().associate(obs, bel)
+    out = MahalanobisPolicy(DEFAULTS).associate(obs, bel)
     assert decisions(out) == [(Decision.MATCHED, 10), (Decision.MATCHED, 11)]
 
 
 def test_mahalanobis_gates_spurious_and_new_next_to_old() -> None:
     pose = Pose2.identity()
     bel = belief(pose, [[2.0, 0.0]])
-    policy = MahalanobisPolicy(16.0, 100.0)
+    policy = MahalanobisPolicy(DEFAULTS)
     # a detection 8 sigma-ish off: between the gates -> rejected (no update, no new landmark)
     obs = observe(pose, [[2.0, 0.17], [2.0, 0.6], [2.0, 0.01]])
     d2 = innovations(obs, bel).d2[:, 0]
@@ -217,7 +221,7 @@ def test_mahalanobis_rejects_the_loser_of_a_contested_landmark() -> None:
     (it is inside the match gate, so it is no new landmark either)."""
     pose = Pose2.identity()
     bel = belief(pose, [[2.0, 0.0]], landmark_std=0.05)
-    out = MahalanobisPolicy().associate(observe(pose, [[2.0, 0.03], [2.0, -0.01]]), bel)
+    out = MahalanobisPolicy(DEFAULTS).associate(observe(pose, [[2.0, 0.03], [2.0, -0.01]]), bel)
     assert decisions(out) == [(Decision.REJECTED, None), (Decision.MATCHED, 10)]
 
 
@@ -233,7 +237,7 @@ def test_mahalanobis_matches_are_chi_square_distributed() -> None:
         s = bel.hph + obs.cov
         noise = np.array([rng.multivariate_normal(np.zeros(2), s_j) for s_j in s])
         noisy = Observations(0, obs.range_m + noise[:, 0], obs.bearing_rad + noise[:, 1], obs.cov)
-        out = MahalanobisPolicy().associate(noisy, bel)
+        out = MahalanobisPolicy(DEFAULTS).associate(noisy, bel)
         assert all(a.decision is Decision.MATCHED for a in out)
         assert [a.landmark_id for a in out] == [10, 11, 12, 13]
         d2s += [a.distance for a in out]
@@ -252,6 +256,11 @@ def test_mahalanobis_matches_are_chi_square_distributed() -> None:
 UNTIMED = 60.0
 
 
+def jcbb(**fields: Any) -> JcbbPolicy:
+    """JCBB with these :class:`AssociationConfig` fields, bounded by its node count only."""
+    return JcbbPolicy(AssociationConfig(policy="jcbb", jcbb_max_time_s=UNTIMED, **fields))
+
+
 def _shifted_row() -> tuple[Pose2, Pose2, FloatArray]:
     """Landmarks in an irregular row; the belief's pose is 0.3 m off along the row."""
     truth = Pose2(0.0, 0.0, 0.0)
@@ -265,14 +274,14 @@ def test_jcbb_beats_nearest_when_a_pose_error_shifts_every_observation() -> None
     bel = belief(believed, lm, pose_std=(0.3, 0.3, 0.02))
     obs = observe(truth, lm[1:4])  # the three middle cylinders are seen
     correct = [(Decision.MATCHED, 11), (Decision.MATCHED, 12), (Decision.MATCHED, 13)]
-    near = NearestPolicy(0.35).associate(obs, bel)
+    near = NearestPolicy(AssociationConfig(nearest_max_distance_m=0.35)).associate(obs, bel)
     assert decisions(near) != correct
     wrong = sum(a.landmark_id != c[1] for a, c in zip(near, correct, strict=True))
     assert wrong >= 2
     # individually, each observation is compatible with two landmarks
     d2 = innovations(obs, bel).d2
     assert ((d2 < 16).sum(axis=1) >= 2).all()
-    policy = JcbbPolicy(max_time_s=UNTIMED)
+    policy = jcbb()
     assert decisions(policy.associate(obs, bel)) == correct
     assert 0 < policy.last_nodes <= 200
 
@@ -281,7 +290,7 @@ def test_jcbb_leaves_a_spurious_detection_out_of_the_joint_hypothesis() -> None:
     truth, believed, lm = _shifted_row()
     bel = belief(believed, lm, pose_std=(0.3, 0.3, 0.02))
     obs = observe(truth, np.vstack([lm[1:4], [[2.0, 0.25]]]))  # a ghost between two cylinders
-    out = JcbbPolicy(max_time_s=UNTIMED).associate(obs, bel)
+    out = jcbb().associate(obs, bel)
     assert decisions(out)[:3] == [
         (Decision.MATCHED, 11),
         (Decision.MATCHED, 12),
@@ -294,7 +303,7 @@ def test_jcbb_new_landmark_next_to_an_old_one() -> None:
     pose = Pose2.identity()
     bel = belief(pose, [[2.0, 0.0], [1.0, 1.0]])
     seen = observe(pose, [[2.0, 0.0], [2.0, 0.5], [1.0, 1.0]])
-    out = JcbbPolicy(max_time_s=UNTIMED).associate(seen, bel)
+    out = jcbb().associate(seen, bel)
     assert decisions(out) == [(Decision.MATCHED, 10), (Decision.NEW, None), (Decision.MATCHED, 11)]
 
 
@@ -303,7 +312,7 @@ def test_jcbb_node_limit_bounds_the_search_and_still_answers() -> None:
     lm = np.column_stack([np.full(12, 2.0), np.linspace(-1.0, 1.0, 12)])
     bel = belief(Pose2.identity(), lm, pose_std=(0.2, 0.2, 0.05), landmark_std=0.1)
     obs = observe(Pose2.identity(), lm + rng.normal(0, 0.01, lm.shape))
-    policy = JcbbPolicy(max_time_s=UNTIMED, max_nodes=25)
+    policy = jcbb(jcbb_max_nodes=25)
     out = policy.associate(obs, bel)
     assert policy.last_nodes <= 25
     assert len(out) == len(lm)
@@ -324,7 +333,7 @@ def _look_alike_pairs(heading_std: float) -> tuple[Observations, LandmarkBelief]
 
 def test_jcbb_commits_to_the_best_of_two_look_alike_constellations_by_default() -> None:
     obs, bel = _look_alike_pairs(0.4)
-    out = JcbbPolicy(max_time_s=UNTIMED).associate(obs, bel)
+    out = jcbb().associate(obs, bel)
     assert decisions(out) == [(Decision.MATCHED, 10), (Decision.MATCHED, 11)]
 
 
@@ -332,7 +341,7 @@ def test_jcbb_drops_pairings_a_distant_look_alike_constellation_explains_as_well
     obs, bel = _look_alike_pairs(0.4)
     rival = innovations(obs, bel)
     assert (rival.d2[:, 2:] < 16).all()  # each observation also fits the image pair
-    policy = JcbbPolicy(max_time_s=UNTIMED, ambiguity_margin_d2=4.0, ambiguity_radius_m=0.5)
+    policy = jcbb(jcbb_ambiguity_margin_d2=4.0, jcbb_ambiguity_radius_m=0.5)
     out = policy.associate(obs, bel)
     assert decisions(out) == [(Decision.REJECTED, None), (Decision.REJECTED, None)]
     assert policy.last_ambiguous == (0, 1)
@@ -349,10 +358,10 @@ def test_jcbb_ambiguity_radius_leaves_a_neighbour_swap_to_the_best_hypothesis() 
     obs = observe(pose, [[4.0, 0.0]])
     d2 = innovations(obs, bel).d2
     assert d2[0, 1] - d2[0, 0] < 4.0  # the neighbour is a close rival
-    careful = JcbbPolicy(max_time_s=UNTIMED, ambiguity_margin_d2=4.0, ambiguity_radius_m=0.5)
+    careful = jcbb(jcbb_ambiguity_margin_d2=4.0, jcbb_ambiguity_radius_m=0.5)
     near = careful.associate(obs, bel)
     assert decisions(near) == [(Decision.MATCHED, 10)]
-    strict = JcbbPolicy(max_time_s=UNTIMED, ambiguity_margin_d2=4.0).associate(obs, bel)
+    strict = jcbb(jcbb_ambiguity_margin_d2=4.0).associate(obs, bel)
     assert decisions(strict) == [(Decision.REJECTED, None)]
 
 
@@ -380,11 +389,11 @@ def test_jcbb_priced_unpaired_observation_stops_a_shifted_pattern() -> None:
     right = _joint_d2(obs, bel, [(0, 1)])
     assert 8.0 < shifted - right < 16.0
     assert shifted < chi2.ppf(0.999, 4)
-    classic = JcbbPolicy(max_time_s=UNTIMED).associate(obs, bel)
+    classic = jcbb().associate(obs, bel)
     assert decisions(classic) == [(Decision.MATCHED, 10), (Decision.MATCHED, 11)]
-    priced = JcbbPolicy(max_time_s=UNTIMED, unpaired_cost_d2=8.0).associate(obs, bel)
+    priced = jcbb(jcbb_unpaired_cost_d2=8.0).associate(obs, bel)
     assert decisions(priced) == [(Decision.MATCHED, 11), (Decision.REJECTED, None)]
-    dear = JcbbPolicy(max_time_s=UNTIMED, unpaired_cost_d2=16.0).associate(obs, bel)
+    dear = jcbb(jcbb_unpaired_cost_d2=16.0).associate(obs, bel)
     assert decisions(dear) == [(Decision.MATCHED, 10), (Decision.MATCHED, 11)]
 
 
@@ -400,9 +409,10 @@ def test_jcbb_priced_search_finds_the_least_cost_hypothesis(seed: int) -> None:
     seen = lm[rng.choice(5, size=3, replace=False)] + rng.normal(0.0, 0.15, (3, 2))
     obs = observe(pose, seen)
     cost = 6.0
-    policy = JcbbPolicy(max_time_s=UNTIMED, unpaired_cost_d2=cost)
+    policy = jcbb(jcbb_unpaired_cost_d2=cost)
     d2 = innovations(obs, bel).d2
-    cands = [[None, *np.flatnonzero(d2[i] < policy.match_gate_d2).tolist()] for i in range(3)]
+    gate = policy.config.match_gate_d2
+    cands = [[None, *np.flatnonzero(d2[i] < gate).tolist()] for i in range(3)]
     pairable = sorted((i for i in range(3) if len(cands[i]) > 1), key=lambda i: len(cands[i]))
     gates = chi2.ppf(0.999, 2 * np.arange(1, 4))
     best = (math.inf, [])
@@ -425,7 +435,7 @@ def test_jcbb_needs_the_joint_covariance() -> None:
     full = belief(Pose2.identity(), [[2.0, 0.0]])
     bare = LandmarkBelief(full.pose, full.landmark_ids, full.positions, full.predicted, full.hph)
     with pytest.raises(InputError, match="joint_hph"):
-        JcbbPolicy(max_time_s=UNTIMED).associate(observe(Pose2.identity(), [[2.0, 0.0]]), bare)
+        jcbb().associate(observe(Pose2.identity(), [[2.0, 0.0]]), bare)
 
 
 # --------------------------------------------------------------------------------------------
@@ -454,9 +464,9 @@ def test_make_policy_builds_each_policy_from_config() -> None:
         )
     )
     assert isinstance(jc, JcbbPolicy)
-    assert (jc.match_gate_d2, jc.max_nodes) == (9.0, 7)
-    assert (jc.ambiguity_margin_d2, jc.ambiguity_radius_m) == (4.0, 0.5)
-    assert jc.unpaired_cost_d2 == 16.0
+    assert (jc.config.match_gate_d2, jc.config.jcbb_max_nodes) == (9.0, 7)
+    assert (jc.config.jcbb_ambiguity_margin_d2, jc.config.jcbb_ambiguity_radius_m) == (4.0, 0.5)
+    assert jc.config.jcbb_unpaired_cost_d2 == 16.0
 
 
 def test_config_errors_name_the_field() -> None:
@@ -480,15 +490,15 @@ def test_malformed_observations_and_beliefs_are_input_errors() -> None:
     bel = belief(Pose2.identity(), [[2.0, 0.0]])
     bad_cov = Observations(0, np.array([1.0]), np.array([0.0]), np.eye(2))
     with pytest.raises(InputError, match="cov"):
-        MahalanobisPolicy().associate(bad_cov, bel)
+        MahalanobisPolicy(DEFAULTS).associate(bad_cov, bel)
     nan_obs = Observations(0, np.array([np.nan]), np.array([0.0]), R_OBS[None])
     with pytest.raises(InputError, match="finite"):
-        NearestPolicy().associate(nan_obs, bel)
+        NearestPolicy(DEFAULTS).associate(nan_obs, bel)
     broken = LandmarkBelief(
         bel.pose, bel.landmark_ids, bel.positions, bel.predicted, np.zeros((2, 2, 2))
     )
     with pytest.raises(InputError, match="hph"):
-        MahalanobisPolicy().associate(observe(Pose2.identity(), [[2.0, 0.0]]), broken)
+        MahalanobisPolicy(DEFAULTS).associate(observe(Pose2.identity(), [[2.0, 0.0]]), broken)
 
 
 def test_association_config_round_trips_through_the_parameter_loader() -> None:

@@ -58,13 +58,8 @@ from typing import Any
 import numpy as np
 
 from twinslam.frontend.association import (
-    Association,
     AssociationConfig,
     AssociationPolicy,
-    KnownPolicy,
-    LandmarkBelief,
-    TentativePolicy,
-    innovations,
     make_policy,
 )
 from twinslam.frontend.config import build, load_parameters, to_dict
@@ -73,7 +68,6 @@ from twinslam.frontend.measurements import observations_from_landmarks
 from twinslam.frontend.noise import RangeBearingNoise, VelocityNoise
 from twinslam.frontend.se2 import Pose2
 from twinslam.frontend.types import (
-    Decision,
     FloatArray,
     IntArray,
     LandmarkSample,
@@ -608,63 +602,16 @@ def observations(sample: LandmarkSample, params: MrclamParams) -> Observations:
     return observations_from_landmarks(sample, params.measurement)
 
 
-class GatedKnownPolicy:
-    """Known association from the barcodes, with a Mahalanobis gate against misread barcodes.
-
-    The camera now and then reads a barcode wrongly (Dataset 6: bearings off by up to 3 rad
-    against the landmark the barcode names).  Each ``MATCHED`` decision of :class:`KnownPolicy`
-    is checked: with ``d2 = y^T S^-1 y`` of the observation against the landmark its barcode
-    names, ``d2 > gate_d2`` makes it ``REJECTED``.  ``NEW`` decisions (a first sighting) pass.
-    """
-
-    name = "known"
-
-    def __init__(self, gate_d2: float) -> None:
-        if not (math.isfinite(gate_d2) and gate_d2 > 0):
-            raise ConfigError(f"GatedKnownPolicy: gate_d2 must be positive, got {gate_d2!r}")
-        self.gate_d2 = gate_d2
-        self._known = KnownPolicy()
-
-    def associate(self, observations: Observations, belief: LandmarkBelief) -> list[Association]:
-        chosen = self._known.associate(observations, belief)
-        if len(belief) == 0:
-            return chosen
-        d2 = innovations(observations, belief).d2
-        column = {int(lid): j for j, lid in enumerate(belief.landmark_ids)}
-        out = []
-        for a in chosen:
-            if a.decision is Decision.MATCHED and a.landmark_id is not None:
-                dist = float(d2[a.index, column[a.landmark_id]])
-                decision = Decision.MATCHED if dist <= self.gate_d2 else Decision.REJECTED
-                a = Association(a.index, decision, a.landmark_id, dist)
-            out.append(a)
-        return out
-
-
 def mrclam_policy(name: str, params: MrclamParams) -> AssociationPolicy:
     """The association policy ``name`` with the dataset's gates: ``known`` is
-    :class:`GatedKnownPolicy` at ``association.match_gate_d2``; the others are the front end's
+    :class:`~twinslam.frontend.association.GatedKnownPolicy` at ``association.match_gate_d2``
+    (``known_gate_d2``); the others are the front end's
     policies (:func:`~twinslam.frontend.association.make_policy`) with ``params.association``,
     wrapped in :class:`~twinslam.frontend.association.TentativePolicy` when ``careful.enabled``."""
-    if name == "known":
-        return GatedKnownPolicy(params.association.match_gate_d2)
-    inner = make_policy(build(AssociationConfig, {**to_dict(params.association), "policy": name}))
-    c = params.careful
-    if not c.enabled:
-        return inner
-    return TentativePolicy(
-        inner,
-        match_gate_d2=params.association.match_gate_d2,
-        new_gate_d2=params.association.new_gate_d2,
-        frame_noise_range_std_per_m=c.frame_range_std_per_m,
-        frame_noise_bearing_std_rad=c.frame_bearing_std_rad,
-        ambiguity_margin_d2=c.ambiguity_margin_d2,
-        ambiguity_radius_m=c.ambiguity_radius_m,
-        distinct_d2=c.distinct_d2,
-        confirmations=c.confirmations,
-        window_s=c.window_s,
-        candidate_radius_m=c.candidate_radius_m,
-        rigid_tolerance_m=c.rigid_tolerance_m,
-        rigid_tolerance_per_m=c.rigid_tolerance_per_m,
-        new_min_distance_m=c.new_min_distance_m,
-    )
+    config = {
+        **to_dict(params.association),
+        "policy": name,
+        "known_gate_d2": params.association.match_gate_d2,
+        "careful": to_dict(params.careful),
+    }
+    return make_policy(build(AssociationConfig, config))
