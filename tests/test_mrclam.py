@@ -432,10 +432,10 @@ def test_prepare_restamps_odometry_by_the_latency(tmp_path: Path) -> None:
 
 
 def test_gated_known_policy_rejects_a_misread_barcode() -> None:
-    from twinslam.frontend.association import LandmarkBelief
+    from twinslam.frontend.association import AssociationConfig, GatedKnownPolicy, LandmarkBelief
     from twinslam.frontend.noise import RangeBearingNoise
     from twinslam.frontend.se2 import Pose2
-    from twinslam.frontend.sources.mrclam import GatedKnownPolicy, mrclam_policy
+    from twinslam.frontend.sources.mrclam import mrclam_policy
     from twinslam.frontend.types import Decision, Observations
 
     # one mapped landmark, id 9, predicted at range 3 m, bearing 0.1 rad
@@ -447,7 +447,7 @@ def test_gated_known_policy_rejects_a_misread_barcode() -> None:
         np.array([np.diag([0.01**2, 0.005**2])]),
     )
     noise = RangeBearingNoise(range_std_m=0.0, range_std_per_m=0.02, bearing_std_rad=0.02)
-    policy = GatedKnownPolicy(16.0)
+    policy = GatedKnownPolicy(AssociationConfig(policy="known", known_gate_d2=16.0))
 
     def decide(range_m: float, bearing_rad: float, landmark_id: int) -> tuple[Decision, float]:
         r = np.array([range_m])
@@ -565,21 +565,25 @@ def _tube_obs(bearings: list[float], stamp_ns: int = 0) -> object:
 
 
 def test_careful_association_rules() -> None:
-    from twinslam.frontend.association import MahalanobisPolicy, TentativePolicy
+    from twinslam.frontend.association import (
+        AssociationConfig,
+        CarefulConfig,
+        MahalanobisPolicy,
+        TentativePolicy,
+    )
     from twinslam.frontend.types import Decision
 
+    def config(**careful: float) -> AssociationConfig:
+        frame = CarefulConfig(frame_range_std_per_m=0.010, frame_bearing_std_rad=0.0097)
+        rules = dataclasses.replace(frame, **careful)
+        return AssociationConfig(match_gate_d2=16.0, new_gate_d2=25.0, careful=rules)
+
     def policy(confirmations: int = 1) -> TentativePolicy:
-        return TentativePolicy(
-            MahalanobisPolicy(16.0, 25.0),
-            match_gate_d2=16.0,
-            new_gate_d2=25.0,
-            frame_noise_range_std_per_m=0.010,
-            frame_noise_bearing_std_rad=0.0097,
-            confirmations=confirmations,
-        )
+        c = config(confirmations=confirmations)
+        return TentativePolicy(MahalanobisPolicy(c), c)
 
     b1, b2 = math.atan2(0.1, 3.0), math.atan2(-0.1, 3.0)  # +-0.033 rad
-    inner = MahalanobisPolicy(16.0, 25.0)
+    inner = MahalanobisPolicy(config())
     # 1. ambiguity: one tube seen alone, both mapped and both compatible -> no update
     both = _two_tube_belief(2)
     (a,) = inner.associate(_tube_obs([b1]), both)  # type: ignore[arg-type]
@@ -626,15 +630,7 @@ def test_careful_association_rules() -> None:
         far = dataclasses.replace(obs, range_m=np.array([r]))  # type: ignore[type-var]
         return policy_object.associate(far, one)[0].decision  # type: ignore[arg-type]
 
-    near = TentativePolicy(
-        MahalanobisPolicy(16.0, 25.0),
-        match_gate_d2=16.0,
-        new_gate_d2=25.0,
-        frame_noise_range_std_per_m=0.010,
-        frame_noise_bearing_std_rad=0.0097,
-        confirmations=1,
-        new_min_distance_m=1.0,
-    )
+    near = TentativePolicy(inner, config(confirmations=1, new_min_distance_m=1.0))
     assert (
         inner.associate(dataclasses.replace(_tube_obs([b1]), range_m=np.array([3.5])), one)[  # type: ignore[arg-type,type-var]
             0
@@ -674,14 +670,7 @@ def test_careful_association_rules() -> None:
     with pytest.raises(ConfigError, match="confirmations"):
         policy(confirmations=0)
     with pytest.raises(ConfigError, match="new_min_distance_m"):
-        TentativePolicy(
-            MahalanobisPolicy(16.0, 25.0),
-            match_gate_d2=16.0,
-            new_gate_d2=25.0,
-            frame_noise_range_std_per_m=0.010,
-            frame_noise_bearing_std_rad=0.0097,
-            new_min_distance_m=-1.0,
-        )
+        config(new_min_distance_m=-1.0)
 
 
 @needs_data

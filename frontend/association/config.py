@@ -91,24 +91,22 @@ class CarefulConfig:
             raise ConfigError(
                 f"CarefulConfig.confirmations must be an integer >= 1, got {self.confirmations!r}"
             )
-        frame = {
-            "frame_range_std_per_m": self.frame_range_std_per_m,
-            "frame_bearing_std_rad": self.frame_bearing_std_rad,
-        }
-        require_positive("CarefulConfig", **{k: v for k, v in frame.items() if v is not None})
-        missing = [k for k, v in frame.items() if v is None]
-        if self.enabled and missing:
-            raise ConfigError(
-                f"CarefulConfig.{missing[0]} must be given when the careful rules are enabled "
-                f"(the per-frame noise of the sensor)"
-            )
+        if self.frame_range_std_per_m is not None:
+            require_positive("CarefulConfig", frame_range_std_per_m=self.frame_range_std_per_m)
+        if self.frame_bearing_std_rad is not None:
+            require_positive("CarefulConfig", frame_bearing_std_rad=self.frame_bearing_std_rad)
+        if self.enabled:
+            self.frame_noise()
 
     def frame_noise(self) -> tuple[float, float]:
         """``(frame_range_std_per_m, frame_bearing_std_rad)``; :class:`ConfigError` if unset."""
         r, b = self.frame_range_std_per_m, self.frame_bearing_std_rad
         if r is None or b is None:
             name = "frame_range_std_per_m" if r is None else "frame_bearing_std_rad"
-            raise ConfigError(f"CarefulConfig.{name} must be given for the careful rules")
+            raise ConfigError(
+                f"CarefulConfig.{name} must be given for the careful rules (the per-frame noise "
+                f"of the sensor)"
+            )
         return r, b
 
 

@@ -1,0 +1,194 @@
+"""The association configuration's options any source may turn on: ``known_gate_d2`` (known
+association gated against misread ids) and ``careful`` (the careful rules around an unknown
+association policy), and :func:`make_policy` building from them what the MR.CLAM source's
+``mrclam_policy`` builds from the shipped parameters, decision for decision."""
+
+from __future__ import annotations
+
+import collections
+import hashlib
+import math
+
+import numpy as np
+import pytest
+from beliefs import belief_from_state
+
+from twinslam.frontend.association import (
+    AssociationConfig,
+    AssociationPolicy,
+    CarefulConfig,
+    GatedKnownPolicy,
+    JcbbPolicy,
+    KnownPolicy,
+    MahalanobisPolicy,
+    NearestPolicy,
+    TentativePolicy,
+    make_policy,
+)
+from twinslam.frontend.config import build, to_dict
+from twinslam.frontend.errors import ConfigError
+from twinslam.frontend.se2 import Pose2, wrap_angles
+from twinslam.frontend.sources.mrclam import load_mrclam_params, mrclam_policy
+from twinslam.frontend.types import FloatArray, Observations
+
+#: per-frame noise of the careful rules in the tests that build them by hand
+FRAME = {"frame_range_std_per_m": 0.010, "frame_bearing_std_rad": 0.0097}
+
+
+def clustered_world() -> FloatArray:
+    """Landmarks in pairs 0.25 m apart, the pairs 2 m apart on a ring: close neighbours that
+    can trade observations, and clusters a drifting pose can confuse."""
+    angles = np.linspace(0.0, 2.0 * math.pi, 8, endpoint=False)
+    centres = np.column_stack([4.0 * np.cos(angles), 4.0 * np.sin(angles)])
+    offset = np.column_stack([-np.sin(angles), np.cos(angles)]) * 0.125
+    return np.concatenate([centres + offset, centres - offset])
+
+
+def decide_along_a_circle(policy: AssociationPolicy, *, ids: bool) -> list[tuple[str, int | None]]:
+    """Every decision of ``policy`` along 300 camera frames (0.2 s apart) of a robot driving a
+    circle of radius 2 m inside :func:`clustered_world`, seeded: range-bearing observations
+    within 4.5 m and 0.8 rad with the noise of mrclam.yaml's ``measurement``, and a spurious
+    detection in one frame of ten; with ``ids``, one observation in 25 carries a wrong id.  The
+    belief's pose drifts from the true one by a random walk; a landmark enters its map, at its
+    true position plus 3 cm of noise, after its third frame in view.  The inputs do not depend
+    on the decisions."""
+    rng = np.random.default_rng(7)
+    world = clustered_world()
+    n = len(world)
+    landmark_ids = np.arange(n) + 6
+    r_std, b_std = 0.023, 0.0175
+    seen = np.zeros(n, dtype=int)
+    mapped_at = world + rng.normal(scale=0.03, size=world.shape)
+    drift = np.zeros(3)
+    out: list[tuple[str, int | None]] = []
+    for k in range(300):
+        phi = 2.0 * math.pi * k / 300
+        truth = Pose2(2.0 * math.cos(phi), 2.0 * math.sin(phi), phi + math.pi / 2)
+        drift += rng.normal(scale=[0.02, 0.02, 0.008])
+        drift *= 0.97
+        believed = Pose2(truth.x + drift[0], truth.y + drift[1], truth.theta + drift[2])
+        rel = truth.inverse().apply(world)
+        r = np.hypot(rel[:, 0], rel[:, 1])
+        b = np.arctan2(rel[:, 1], rel[:, 0])
+        visible = np.flatnonzero((r < 4.5) & (np.abs(b) < 0.8))
+        mapped = np.flatnonzero(seen >= 3)
+        seen[visible] += 1
+        if visible.size == 0:
+            continue
+        r_obs = r[visible] * (1.0 + rng.normal(scale=r_std, size=visible.size))
+        b_obs = wrap_angles(b[visible] + rng.normal(scale=b_std, size=visible.size))
+        cov = np.zeros((visible.size, 2, 2))
+        cov[:, 0, 0] = (r_std * r_obs) ** 2
+        cov[:, 1, 1] = b_std**2
+        obs_ids = landmark_ids[visible].copy()
+        wrong = rng.random(visible.size) < 0.04
+        obs_ids[wrong] = rng.integers(6, 6 + n, size=int(wrong.sum()))
+        if rng.random() < 0.1:  # a spurious detection
+            r_obs = np.append(r_obs, rng.uniform(1.0, 4.0))
+            b_obs = np.append(b_obs, rng.uniform(-0.8, 0.8))
+            cov = np.concatenate([cov, cov[:1]])
+            obs_ids = np.append(obs_ids, 99)
+        if len(np.unique(obs_ids)) < len(obs_ids):
+            obs_ids[: visible.size] = landmark_ids[visible]
+        observations = Observations(
+            k * 200_000_000, r_obs, b_obs, cov, obs_ids if ids else None
+        )
+        m = len(mapped)
+        p = np.diag([0.05**2, 0.05**2, 0.02**2] + [0.03**2] * (2 * m))
+        belief = belief_from_state(believed, landmark_ids[mapped], mapped_at[mapped], p)
+        out += [(a.decision.name, a.landmark_id) for a in policy.associate(observations, belief)]
+    return out
+
+
+def shipped_config(policy: str) -> AssociationConfig:
+    """The shipped MR.CLAM parameters (``mrclam`` node of mrclam.yaml) as an ordinary
+    association configuration: ``association`` with ``known_gate_d2`` at its match gate (the
+    misread-barcode gate) and the ``careful`` rules."""
+    params = load_mrclam_params()
+    values = {
+        **to_dict(params.association),
+        "policy": policy,
+        "known_gate_d2": params.association.match_gate_d2,
+        "careful": to_dict(params.careful),
+    }
+    return build(AssociationConfig, values)
+
+
+#: decisions along :func:`decide_along_a_circle` of the policies ``mrclam_policy`` built from
+#: the shipped parameters before the careful rules and the id gate became association options:
+#: (count of MATCHED, NEW, REJECTED; sha256 of the decision list, first 16 hex digits)
+SHIPPED_DECISIONS = {
+    "known": ((825, 88, 14), "60f44bc2f64cb203"),
+    "nearest": ((745, 45, 137), "9da77726e97fb406"),
+    "mahalanobis": ((842, 68, 17), "30474096448fda22"),
+    "jcbb": ((839, 66, 22), "a968e8cf4876fb47"),
+}
+
+
+@pytest.mark.parametrize("policy", ["known", "nearest", "mahalanobis", "jcbb"])
+def test_make_policy_decides_as_the_mrclam_policy_of_the_shipped_parameters(policy: str) -> None:
+    config = shipped_config(policy)
+    assert config.careful.enabled
+    ours = decide_along_a_circle(make_policy(config), ids=policy == "known")
+    theirs = decide_along_a_circle(
+        mrclam_policy(policy, load_mrclam_params()), ids=policy == "known"
+    )
+    assert ours == theirs
+    counts = collections.Counter(d for d, _ in ours)
+    digest = hashlib.sha256(repr(ours).encode()).hexdigest()[:16]
+    assert ((counts["MATCHED"], counts["NEW"], counts["REJECTED"]), digest) == (
+        SHIPPED_DECISIONS[policy]
+    )
+
+
+def test_the_careful_rules_and_the_id_gate_change_decisions_in_that_scenario() -> None:
+    """The scenario above exercises the options: without them the decisions differ."""
+    plain = load_mrclam_params().association
+    for policy in ("known", "mahalanobis", "jcbb"):
+        bare = AssociationConfig(**{**to_dict(plain), "careful": CarefulConfig(), "policy": policy})
+        assert decide_along_a_circle(make_policy(bare), ids=policy == "known") != (
+            decide_along_a_circle(make_policy(shipped_config(policy)), ids=policy == "known")
+        )
+
+
+def test_make_policy_wraps_and_gates_as_configured() -> None:
+    careful = CarefulConfig(enabled=True, **FRAME)
+    assert isinstance(make_policy(AssociationConfig(policy="known")), KnownPolicy)
+    gated = make_policy(AssociationConfig(policy="known", known_gate_d2=9.0, careful=careful))
+    assert isinstance(gated, GatedKnownPolicy)  # the careful rules are for unknown association
+    assert gated.gate_d2 == 9.0
+    for name, cls in (
+        ("nearest", NearestPolicy),
+        ("mahalanobis", MahalanobisPolicy),
+        ("jcbb", JcbbPolicy),
+    ):
+        config = AssociationConfig(policy=name, careful=careful)  # type: ignore[arg-type]
+        wrapped = make_policy(config)
+        assert isinstance(wrapped, TentativePolicy)
+        assert isinstance(wrapped.inner, cls)
+        assert wrapped.name == name
+        assert wrapped.careful is careful
+        off = AssociationConfig(policy=name, careful=CarefulConfig(**FRAME))  # type: ignore[arg-type]
+        assert isinstance(make_policy(off), cls)
+
+
+def test_careful_config_defaults_validation_and_round_trip() -> None:
+    assert not CarefulConfig().enabled
+    assert (CarefulConfig().confirmations, CarefulConfig().new_min_distance_m) == (3, 0.0)
+    with pytest.raises(ConfigError, match="frame_range_std_per_m"):
+        CarefulConfig(enabled=True)
+    with pytest.raises(ConfigError, match="frame_bearing_std_rad"):
+        CarefulConfig(enabled=True, frame_range_std_per_m=0.01)
+    with pytest.raises(ConfigError, match="frame_range_std_per_m"):
+        TentativePolicy(KnownPolicy(), AssociationConfig())  # no per-frame noise given
+    with pytest.raises(ConfigError, match="confirmations"):
+        CarefulConfig(confirmations=0)
+    with pytest.raises(ConfigError, match="distinct_d2"):
+        CarefulConfig(distinct_d2=math.nan)
+    with pytest.raises(ConfigError, match="known_gate_d2"):
+        AssociationConfig(known_gate_d2=-1.0)
+    with pytest.raises(ConfigError, match=r"careful\.confirmations"):
+        build(AssociationConfig, {"careful": {"confirmations": 1.5}})
+    config = shipped_config("jcbb")
+    assert build(AssociationConfig, to_dict(config)) == config
+    assert build(AssociationConfig, to_dict(AssociationConfig())) == AssociationConfig()
