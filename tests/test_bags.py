@@ -49,7 +49,15 @@ from twinslam.frontend.types import (
 )
 
 ROOT = Path(__file__).resolve().parents[1]
-NAV2_BAG = ROOT.parent / "shared" / "data" / "bags" / "nav2_turtlebot.mcap"
+#: The shared data folder beside the checkout (or beside the folder of git worktrees).
+NAV2_BAG = next(
+    (
+        p / "shared" / "data" / "bags" / "nav2_turtlebot.mcap"
+        for p in ROOT.parents
+        if (p / "shared" / "data" / "bags" / "nav2_turtlebot.mcap").is_file()
+    ),
+    ROOT.parent / "shared" / "data" / "bags" / "nav2_turtlebot.mcap",
+)
 HUMBLE = get_typestore(Stores.ROS2_HUMBLE)
 MS = 1_000_000
 
