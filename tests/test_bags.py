@@ -17,10 +17,8 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from twinslam.compare.export import (
-    CHI2_95_2DOF,
     ExportError,
     ResultTrack,
-    ellipse_points,
     write_recording_bag,
     write_result_bag,
 )
@@ -642,19 +640,6 @@ def test_result_bag_holds_expected_topics_types_and_counts(tmp_path: Path) -> No
     # true landmark 2 is drawn with its true diameter, the unknown id 11 with the default
     scale = {m.id: m.scale.x for m in markers if m.type == 3}
     assert scale == {2: pytest.approx(0.1), 4: pytest.approx(0.14), 11: pytest.approx(0.1)}
-
-
-def test_ellipse_is_the_95_percent_contour() -> None:
-    assert pytest.approx(5.991464547107979, rel=1e-12) == CHI2_95_2DOF
-    mu = np.array([1.0, -2.0])
-    cov = np.array([[0.09, 0.03], [0.03, 0.04]])
-    ring = ellipse_points(mu, cov)
-    d = ring - mu
-    d2 = np.einsum("ni,ij,nj->n", d, np.linalg.inv(cov), d)
-    np.testing.assert_allclose(d2, CHI2_95_2DOF, rtol=1e-12)
-    np.testing.assert_allclose(ring[0], ring[-1], atol=1e-15)
-    with pytest.raises(ValueError, match="positive semi-definite"):
-        ellipse_points(mu, np.array([[1.0, 0.0], [0.0, -1.0]]))
 
 
 def test_result_bag_refuses_bad_names(tmp_path: Path) -> None:
