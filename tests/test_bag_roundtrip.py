@@ -148,23 +148,23 @@ def test_written_messages_are_the_samples(tmp_path: Path, name: str, storage: St
         assert m.angle_max == pytest.approx(s.angle_min + 89 * s.angle_increment, rel=1e-6)
 
     truth = rec.of_type(TruthSample)
-    for s, (_, m) in zip(truth, msgs["/ground_truth"], strict=True):
+    for ts, (_, m) in zip(truth, msgs["/ground_truth"], strict=True):
         assert (m.header.frame_id, m.child_frame_id) == ("map", "base_footprint")
         q = m.pose.pose.orientation
         yaw = quaternion_to_yaw(q.x, q.y, q.z, q.w)
         got = Pose2(m.pose.pose.position.x, m.pose.pose.position.y, yaw)
-        np.testing.assert_allclose(got.as_array(), s.pose.as_array(), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(got.as_array(), ts.pose.as_array(), rtol=0, atol=1e-15)
 
-    for s, (_, m) in zip(rec.of_type(LandmarkSample), msgs["/fake_sensor"], strict=True):
+    for ls, (_, m) in zip(rec.of_type(LandmarkSample), msgs["/fake_sensor"], strict=True):
         assert m.markers[0].action == 3  # DELETEALL, then one cylinder per observation
         cylinders = m.markers[1:]
-        assert [c.type for c in cylinders] == [3] * len(s.range_m)
-        assert {c.ns for c in cylinders} <= {"unidentified" if s.ids is None else "landmark"}
-        if s.ids is not None:
-            assert [c.id for c in cylinders] == s.ids.tolist()
+        assert [c.type for c in cylinders] == [3] * len(ls.range_m)
+        assert {c.ns for c in cylinders} <= {"unidentified" if ls.ids is None else "landmark"}
+        if ls.ids is not None:
+            assert [c.id for c in cylinders] == ls.ids.tolist()
         xy = np.array([[c.pose.position.x, c.pose.position.y] for c in cylinders]).reshape(-1, 2)
-        np.testing.assert_allclose(xy[:, 0], s.range_m * np.cos(s.bearing_rad), atol=1e-15)
-        np.testing.assert_allclose(xy[:, 1], s.range_m * np.sin(s.bearing_rad), atol=1e-15)
+        np.testing.assert_allclose(xy[:, 0], ls.range_m * np.cos(ls.bearing_rad), atol=1e-15)
+        np.testing.assert_allclose(xy[:, 1], ls.range_m * np.sin(ls.bearing_rad), atol=1e-15)
 
     ((_, tf),) = msgs["/tf_static"]
     (t,) = tf.transforms
