@@ -66,7 +66,7 @@ def _spinning_odometry() -> RunResult:
     heading error growing to 20 rad, which wraps at pi, 3 pi and 5 pi."""
     truth = tuple(TruthSample(k * NS_PER_S // 10, Pose2.identity()) for k in range(401))
     points = tuple(
-        TrajectoryPoint(s.stamp_ns, Pose2(0.0, 0.0, 0.05 * k), np.eye(3) * (1e-4 * (1 + k)))
+        TrajectoryPoint(s.stamp_ns, Pose2(0.0, 0.0, 0.05 * k), np.eye(3) * (1e-2 * (1 + k)))
         for k, s in enumerate(truth)
     )
     odometry = EstimatorRun("odometry", points, None, (), (), 0.0, 0.0)
