@@ -86,7 +86,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--export-bag", type=Path, help="also write a result bag (MCAP)")
     run.add_argument("--scan-topic", help="bag: LaserScan topic")
-    run.add_argument("--odom-topic", help="bag: JointState or Odometry topic")
+    run.add_argument("--odom-topic", help="bag: the nav_msgs/Odometry topic")
     run.add_argument("--robot-yaml", type=Path, help="bag: robot description YAML")
     _progress_option(run)
 
