@@ -4,10 +4,14 @@
 range, a covariance that is not positive definite, a factor on a key that does not exist);
 :class:`GraphSolveError` translates a ``RuntimeError`` raised by GTSAM itself (an indeterminant
 linear system, e.g. an under-constrained landmark).  In both cases the graph is left exactly as
-it was before the call.
+it was before the call; :func:`describe_gtsam_error` names the landmark or keyframe a GTSAM
+message is about.
 """
 
 from __future__ import annotations
+
+import re
+from collections.abc import Mapping
 
 from twinslam.frontend.errors import TwinslamError
 
@@ -22,3 +26,21 @@ class GraphInputError(GraphError):
 
 class GraphSolveError(GraphError):
     """GTSAM could not solve the graph with the new factors; they were dropped."""
+
+
+_SYMBOL = re.compile(r"Symbol: ([a-zA-Z])(\d+)")
+
+
+def describe_gtsam_error(exc: RuntimeError, landmark_ids: Mapping[int, int]) -> str:
+    """GTSAM's message, naming our landmark id (``landmark_ids[j]`` of ``L(j)``) or keyframe
+    instead of a raw symbol."""
+    text = " ".join(str(exc).split())
+    m = _SYMBOL.search(text)
+    if m:
+        chr_, idx = m.group(1), int(m.group(2))
+        if chr_ == "l":
+            lid = landmark_ids.get(idx, f"(index {idx})")
+            return f"indeterminant system near landmark id {lid}: under-constrained"
+        if chr_ == "x":
+            return f"indeterminant system near keyframe {idx}: under-constrained pose"
+    return text[:300]

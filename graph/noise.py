@@ -16,11 +16,13 @@ differs is the chart in which a covariance is expressed.
   ``d + e`` (additive ``e`` on the components), ``d^-1 * (d + e) = (R(-dtheta) e_xy, e_theta)``
   exactly, and ``Log`` of that equals it to first order.  Hence the factor's covariance is
   ``A Q A^T`` with ``A = blkdiag(R(-dtheta), 1)`` (:func:`increment_tangent_cov`).
-- **Composition of increments** (keyframes spanning several odometry steps): with
-  ``D_true = D * Exp(z)`` and ``d_true = d * Exp(n)``,
-  ``D_true d_true = D d Exp(Ad(d^-1) z + n)`` to first order, so
-  ``C' = Ad(d^-1) C Ad(d^-1)^T + A Q A^T`` (:func:`compound_increment`).  This is the same linear
-  map as the EKF's sequential predictions, written in the body chart.
+- **Composition of increments** (keyframes spanning several odometry steps).  The steps are
+  composed by the front end's one composer (:func:`~twinslam.frontend.keyframes.compose_steps`),
+  whose covariance is again additive on the composed increment's components at its start; the
+  factor's covariance is then ``A Q A^T`` as above, with ``dtheta`` the composed heading change.
+  This is the same linear map as composing tangent covariances step by step,
+  ``C' = Ad(d^-1) C Ad(d^-1)^T + A Q A^T`` (``A_{D d} F = Ad(d^-1) A_D`` and ``A_{D d} G = A_d``
+  for the composer's Jacobians ``F``, ``G``), written once.
 - **Range-bearing.** GTSAM's ``BearingRangeFactor2D`` orders its error (bearing, range); the front
   end orders covariances (range, bearing): :func:`range_bearing_noise` swaps them.
 
@@ -41,14 +43,10 @@ import math
 
 import gtsam
 import numpy as np
-from numpy.typing import NDArray
 
 from twinslam.frontend.se2 import Pose2, rotation_matrix
 from twinslam.frontend.types import FloatArray
 from twinslam.graph.errors import GraphInputError
-
-#: Relative tolerance of the symmetry check of a covariance.
-_SYMMETRY_RTOL = 1e-9
 
 
 def to_gtsam(pose: Pose2) -> gtsam.Pose2:
@@ -117,19 +115,6 @@ def adjoint(pose: Pose2) -> FloatArray:
     """
     c, s = math.cos(pose.theta), math.sin(pose.theta)
     return np.array([[c, -s, pose.y], [s, c, -pose.x], [0.0, 0.0, 1.0]])
-
-
-def compound_increment(
-    acc_delta: Pose2, acc_cov: FloatArray, delta: Pose2, step_cov: FloatArray
-) -> tuple[Pose2, FloatArray]:
-    """Append one odometry step to an accumulated increment (first-order propagation).
-
-    ``acc_cov`` is the tangent covariance at the end of ``acc_delta``; returns
-    ``(acc_delta @ delta, Ad(delta^-1) acc_cov Ad(delta^-1)^T + A Q A^T)``.
-    """
-    ad = adjoint(delta.inverse())
-    cov = ad @ acc_cov @ ad.T + increment_tangent_cov(delta, step_cov)
-    return acc_delta @ delta, 0.5 * (cov + cov.T)
 
 
 def floor_covariance(cov: FloatArray, floor: float) -> FloatArray:
@@ -225,51 +210,18 @@ def range_bearing_jacobians_many(
     return z_hat, h_pose, h_l
 
 
-def check_covariance(
-    cov: FloatArray, n: int, what: str, *, definite: bool = True
-) -> FloatArray:
-    """Validate an ``n x n`` covariance: finite, symmetric, positive (semi-)definite.
-
-    Raises :class:`GraphInputError` naming ``what``; returns the float64 array.
-    """
-    c = np.asarray(cov, dtype=np.float64)
-    if c.shape != (n, n):
-        raise GraphInputError(f"{what}: covariance must be {n}x{n}, got shape {c.shape}")
-    if not np.all(np.isfinite(c)):
-        raise GraphInputError(f"{what}: covariance has non-finite entries: {c.tolist()}")
-    scale = max(float(np.abs(c).max()), 1e-300)
-    if float(np.abs(c - c.T).max()) > _SYMMETRY_RTOL * scale:
-        raise GraphInputError(f"{what}: covariance is not symmetric: {c.tolist()}")
-    if definite:
-        try:
-            np.linalg.cholesky(c)
-        except np.linalg.LinAlgError:
-            raise GraphInputError(
-                f"{what}: covariance is not positive definite: {c.tolist()}"
-            ) from None
-    else:
-        w = np.linalg.eigvalsh(c)
-        if w.min() < -1e-12 * scale:
-            raise GraphInputError(
-                f"{what}: covariance is not positive semi-definite "
-                f"(smallest eigenvalue {w.min():.3e}): {c.tolist()}"
-            )
-    return c
-
-
-def check_covariances_2x2(covs: FloatArray, what: str) -> None:
-    """Vectorised check of ``(k, 2, 2)`` covariances: finite, symmetric, positive definite."""
-    c = np.asarray(covs, dtype=np.float64)
-    finite: NDArray[np.bool_] = np.all(np.isfinite(c), axis=(1, 2))
-    scale = np.maximum(np.abs(c).max(axis=(1, 2)), 1e-300)
-    symmetric = np.abs(c[:, 0, 1] - c[:, 1, 0]) <= _SYMMETRY_RTOL * scale
-    det = c[:, 0, 0] * c[:, 1, 1] - c[:, 0, 1] * c[:, 1, 0]
-    ok = finite & symmetric & (c[:, 0, 0] > 0) & (det > 0)
-    if not ok.all():
-        i = int(np.flatnonzero(~ok)[0])
-        problem = (
-            "is not finite" if not finite[i]
-            else "is not symmetric" if not symmetric[i]
-            else "is not positive definite"
-        )
-        raise GraphInputError(f"{what}, observation {i}: covariance {problem}: {c[i].tolist()}")
+def range_bearing_factor(
+    pose_key: int,
+    landmark_key: int,
+    range_m: float,
+    bearing_rad: float,
+    cov: FloatArray,
+    kernel: str = "none",
+    k: float = 1.345,
+) -> gtsam.BearingRangeFactor2D:
+    """The factor of one range-bearing observation with its (range, bearing) covariance
+    (:func:`range_bearing_noise`), optionally robust (:func:`robust`)."""
+    noise = robust(range_bearing_noise(cov), kernel, k)
+    return gtsam.BearingRangeFactor2D(
+        pose_key, landmark_key, gtsam.Rot2(bearing_rad), range_m, noise
+    )

@@ -3,7 +3,7 @@ smoother.
 
 Online, a policy rejects an observation it cannot place safely: between the gates of a landmark,
 or compatible with two neighbours that the pose's uncertainty at that moment cannot tell apart.
-On MR.CLAM Dataset 6 with unknown association that is about half of them.  At the end of the
+With unknown association among clustered landmarks that can be a large share.  At the end of the
 run the smoother knows every pose far better than the policy did when the observation arrived:
 an observation the policy could not place then may fit exactly one landmark now.  Leaving it out
 costs the smoother information that known association gets; taking it blindly would bring back
@@ -14,12 +14,12 @@ the batch solution:
 - ``d2_j = y_j^T S_j^-1 y_j`` with ``S_j = H_j Sigma_j H_j^T + R``, where ``Sigma_j`` is the joint
   marginal of the keyframe pose and landmark ``j`` (body tangent for the pose, from
   ``gtsam.Marginals``): the relative uncertainty, not the absolute one (which carries the whole
-  map's unobservable drift and would make every neighbour compatible).  ``R`` is the
-  observation's covariance with its range and bearing variances multiplied by
-  ``FitCriteria.variance_scale``: a factor's covariance may be inflated beyond one
-  measurement's spread, because errors correlated over successive sightings must not count as
-  independent information, while the test asks how far this one measurement lies from a
-  landmark, which its own spread answers (``GraphConfig.batch_reassociation_*_variance_scale``);
+  map's unobservable drift and would make every neighbour compatible).  ``R`` is one
+  measurement's own spread (:meth:`~twinslam.frontend.types.Observations.one_measurement_cov`):
+  a factor's covariance may be inflated beyond it, because errors correlated over successive
+  sightings must not count as independent information, while the test asks how far this one
+  measurement lies from a landmark, which its own spread answers
+  (:class:`~twinslam.frontend.noise.RangeBearingNoise`);
 - the observation is given to the best candidate when ``d2 < gate_d2`` and every other
   candidate is worse by at least ``margin_d2`` (a neighbour within the margin: still ambiguous,
   left out), and no other observation of its frame was given to, or matched, that landmark.
@@ -28,7 +28,10 @@ The new factors are added and the graph solved again; with
 ``GraphConfig.batch_reassociation_rounds`` above 1 the test is repeated on what is still held
 (the solution moved), until nothing more is placed or the rounds are used up.  Observations
 the policy made ``NEW`` are not revisited.  Written here because GTSAM has no data
-association; the marginals and solves are GTSAM's.
+association; the marginals and solves are GTSAM's.  The test is the individual-compatibility
+test of Neira & Tardos ("Data association in stochastic mapping using the joint compatibility
+test", IEEE T-RA 17(6), 2001) with a margin against the nearest rival, made at the smoothed
+estimate instead of the online one.
 
 **Matches judged again** (``GraphConfig.batch_recheck_matches``).  The policy matched an
 observation when it fitted a landmark at the pose it knew then; a held one is placed only when
@@ -50,7 +53,6 @@ import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import L
 
-from twinslam.frontend.noise import scale_variances
 from twinslam.frontend.se2 import wrap_angle
 from twinslam.frontend.types import FloatArray
 from twinslam.graph.noise import from_gtsam, range_bearing_jacobians_many
@@ -58,7 +60,11 @@ from twinslam.graph.noise import from_gtsam, range_bearing_jacobians_many
 
 @dataclass(frozen=True)
 class HeldObservation:
-    """One rejected observation: where it came from and what it measured."""
+    """One observation the smoother revisits: where it came from and what it measured.
+
+    ``cov`` is its factor's (range, bearing) covariance, ``single_cov`` one measurement's own
+    spread, which the test takes (the module docstring).
+    """
 
     stamp_ns: int
     index: int  #: its row in the frame's Observations
@@ -66,19 +72,18 @@ class HeldObservation:
     pose_key: int
     range_m: float
     bearing_rad: float
-    cov: FloatArray  #: (range, bearing) covariance
+    cov: FloatArray
+    single_cov: FloatArray
 
 
 @dataclass(frozen=True)
 class FitCriteria:
-    """The module docstring's test: match gate, margin over every other landmark, the
-    Euclidean pre-gate of the candidates (metres), and the fractions of an observation's
-    (range, bearing) variances that the test takes for one measurement's spread."""
+    """The module docstring's test: match gate and margin over every other landmark (squared
+    Mahalanobis distances), and the Euclidean pre-gate of the candidates (metres)."""
 
     gate_d2: float
     margin_d2: float
     pre_gate_m: float
-    variance_scale: tuple[float, float] = (1.0, 1.0)
 
 
 def place(
@@ -145,7 +150,6 @@ def _fits(
         near = np.flatnonzero(np.hypot(*(points - seen).T) <= criteria.pre_gate_m)
         if len(near) == 0:
             continue
-        r_cov = scale_variances(obs.cov, *criteria.variance_scale)
         keys = [obs.pose_key] + [L(landmarks[c]) for c in near]
         joint = marginals.jointMarginalCovariance(keys)
         z_hat, h_pose, h_l = range_bearing_jacobians_many(pose, points[near])
@@ -159,7 +163,7 @@ def _fits(
                 ]
             )
             jac = np.hstack([h_pose[t], h_l[t]])
-            s = jac @ sigma @ jac.T + r_cov
+            s = jac @ sigma @ jac.T + obs.single_cov
             y = np.array([obs.range_m - z_hat[t, 0], wrap_angle(obs.bearing_rad - z_hat[t, 1])])
             d2[t] = float(y @ np.linalg.solve(s, y))
         order = np.argsort(d2)

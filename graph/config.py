@@ -1,0 +1,115 @@
+"""The graph back end's parameters (defaults in code; YAML overrides via ``config.build``)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from twinslam.frontend.checks import require_nonnegative, require_positive
+from twinslam.frontend.errors import ConfigError
+
+RobustKernel = Literal["none", "huber", "cauchy"]
+
+
+@dataclass(frozen=True)
+class GraphConfig:
+    """Parameters of the graph back end.
+
+    - ``keyframe_distance_m`` / ``keyframe_angle_rad``: a pose is added when the robot has
+      travelled / turned this much since the last one (besides one at every observation time).
+    - ``relinearize_threshold`` / ``relinearize_skip``: iSAM2's relinearisation (a variable whose
+      linear delta exceeds the threshold is relinearised, checked every ``skip`` updates: the
+      "fluid relinearization" of Kaess et al., "iSAM2", IJRR 2012).
+    - ``candidate_gate_m`` / ``candidate_sigmas``: Euclidean pre-gate of the association
+      belief (:mod:`twinslam.graph.belief`): a landmark is a candidate within
+      ``candidate_gate_m`` plus ``candidate_sigmas`` times the pose's position and heading
+      uncertainty of an observation's map-frame point; keep it above the reach of the
+      association gates (10 sigmas matches a new-landmark gate of ``d2 = 100``).
+    - ``robust_kernel`` / ``robust_k``: optional M-estimator on landmark factors, threshold in
+      sigmas (1.345 is Huber's 95 %-efficiency value).
+    - ``increment_cov_floor``: smallest eigenvalue [m^2 or rad^2] of an odometry factor's and
+      of the prior's covariance (:func:`~twinslam.graph.noise.floor_covariance`).
+    - ``batch_*``: Levenberg-Marquardt stopping rules of :meth:`GraphSlam.batch`.
+    - ``factorization``: how iSAM2 eliminates: ``"qr"`` (Householder on the Jacobian) or
+      ``"cholesky"`` (of the Hessian, which squares the condition number).  An odometry
+      interval of (nearly) zero length floors a factor's covariance at ``increment_cov_floor``;
+      Cholesky may then report an indeterminant system where QR does not, so QR is the
+      default.
+    - ``batch_range_scale_std``: above 0, the batch smoother also estimates one range scale
+      ``s`` of the whole run (every range is ``(1 + s)`` times the true one; zero-mean prior of
+      this standard deviation; :mod:`twinslam.graph.calibration`).  iSAM2 is unchanged.
+    - ``batch_reassociation_gate_d2`` / ``batch_reassociation_margin_d2``: with the gate above
+      0, the observations the association policy rejected are offered again to the batch
+      smoother, each placed with the one landmark it fits within the gate by at least the
+      margin over every other (:mod:`twinslam.graph.reassociation`), in up to
+      ``batch_reassociation_rounds`` rounds of placing and solving again.  Only where the graph
+      associates itself with a policy other than ``known`` (an id the sensor reports names its
+      landmark; given associations are kept as they are).  The test takes one measurement's
+      own spread (``Observations.one_measurement_cov``), the factors the observation's
+      covariance.
+    - ``batch_recheck_matches``: with the re-association on, the observations the policy
+      matched online are judged first by the same test at the first batch solution; one that
+      does not fit its own landmark best by the margin (within the gate) is taken out and
+      held with the rejected ones, which the placement then offers to every landmark
+      (:mod:`twinslam.graph.reassociation`, "Matches judged again").
+    """
+
+    keyframe_distance_m: float = 0.2
+    keyframe_angle_rad: float = 0.2
+    relinearize_threshold: float = 0.01
+    relinearize_skip: int = 10
+    candidate_gate_m: float = 2.0
+    candidate_sigmas: float = 10.0
+    robust_kernel: RobustKernel = "none"
+    robust_k: float = 1.345
+    increment_cov_floor: float = 1e-12
+    batch_max_iterations: int = 100
+    batch_relative_error_tol: float = 1e-10
+    batch_absolute_error_tol: float = 1e-12
+    factorization: Literal["qr", "cholesky"] = "qr"
+    batch_range_scale_std: float = 0.0
+    batch_reassociation_gate_d2: float = 0.0
+    batch_reassociation_margin_d2: float = 4.0
+    batch_reassociation_rounds: int = 1
+    batch_recheck_matches: bool = False
+
+    def __post_init__(self) -> None:
+        require_positive(
+            "GraphConfig",
+            keyframe_distance_m=self.keyframe_distance_m,
+            keyframe_angle_rad=self.keyframe_angle_rad,
+            relinearize_threshold=self.relinearize_threshold,
+            candidate_gate_m=self.candidate_gate_m,
+            candidate_sigmas=self.candidate_sigmas,
+            robust_k=self.robust_k,
+            increment_cov_floor=self.increment_cov_floor,
+        )
+        for name, count in (
+            ("relinearize_skip", self.relinearize_skip),
+            ("batch_max_iterations", self.batch_max_iterations),
+            ("batch_reassociation_rounds", self.batch_reassociation_rounds),
+        ):
+            if not (isinstance(count, int) and not isinstance(count, bool) and count >= 1):
+                raise ConfigError(f"GraphConfig.{name} must be an integer >= 1, got {count!r}")
+        require_nonnegative(
+            "GraphConfig",
+            batch_relative_error_tol=self.batch_relative_error_tol,
+            batch_absolute_error_tol=self.batch_absolute_error_tol,
+            batch_range_scale_std=self.batch_range_scale_std,
+            batch_reassociation_gate_d2=self.batch_reassociation_gate_d2,
+            batch_reassociation_margin_d2=self.batch_reassociation_margin_d2,
+        )
+        if not isinstance(self.batch_recheck_matches, bool):
+            raise ConfigError(
+                "GraphConfig.batch_recheck_matches must be true or false, "
+                f"got {self.batch_recheck_matches!r}"
+            )
+        if self.robust_kernel not in ("none", "huber", "cauchy"):
+            raise ConfigError(
+                f"GraphConfig.robust_kernel must be none, huber or cauchy, "
+                f"got {self.robust_kernel!r}"
+            )
+        if self.factorization not in ("qr", "cholesky"):
+            raise ConfigError(
+                f"GraphConfig.factorization must be qr or cholesky, got {self.factorization!r}"
+            )
