@@ -22,9 +22,9 @@ from twinslam.frontend.types import (
     OdometryStep,
 )
 from twinslam.graph.errors import GraphError, GraphInputError, GraphSolveError
+from twinslam.graph.keyframes import PendingOdometry
 from twinslam.graph.noise import (
     adjoint,
-    compound_increment,
     floor_covariance,
     from_gtsam,
     increment_tangent_cov,
@@ -134,7 +134,9 @@ def test_increment_cov_is_the_logmap_jacobian_of_additive_noise() -> None:
                                rtol=1e-7, atol=1e-15)
 
 
-def test_compound_increment_matches_finite_differences() -> None:
+def test_composed_steps_give_the_between_factor_cov_of_finite_differences() -> None:
+    """The front end's composer followed by the one conversion to GTSAM's tangent space is
+    the first-order covariance of ``Log((d1 d2)^-1 (d1 + e1)(d2 + e2))``."""
     d1, d2 = Pose2(0.2, 0.05, 0.4), Pose2(0.1, -0.02, -0.3)
     q1, q2 = STEP_COV, 2.0 * STEP_COV.T
 
@@ -146,10 +148,25 @@ def test_compound_increment_matches_finite_differences() -> None:
     jac = numeric_jacobian(err, np.zeros(6))
     q = np.zeros((6, 6))
     q[:3, :3], q[3:, 3:] = q1, q2
-    acc, cov = compound_increment(Pose2.identity(), np.zeros((3, 3)), d1, q1)
-    acc, cov = compound_increment(acc, cov, d2, q2)
-    assert acc.distance_to(d1 @ d2) < 1e-15
-    np.testing.assert_allclose(cov, jac @ q @ jac.T, rtol=1e-6, atol=1e-14)
+    pending = PendingOdometry().add(step(0, d1, d1, q1)).add(step(1, d2, d1 @ d2, q2))
+    assert pending.delta.distance_to(d1 @ d2) < 1e-15
+    np.testing.assert_allclose(pending.cov, jac @ q @ jac.T, rtol=1e-6, atol=1e-14)
+
+
+def test_composing_then_converting_equals_converting_then_composing() -> None:
+    """``A_{D d} (F Q_D F^T + G Q_d G^T) A_{D d}^T = Ad(d^-1) A_D Q_D A_D^T Ad(d^-1)^T +
+    A_d Q_d A_d^T``: the two first-order propagations are the same linear map (graph/noise.py)."""
+    rng = np.random.default_rng(RNG_SEED)
+    pending = PendingOdometry()
+    tangent = np.zeros((3, 3))
+    for k in range(20):
+        d = Pose2(*rng.uniform([-0.1, -0.05, -0.5], [0.2, 0.05, 0.5]))
+        m = rng.normal(size=(3, 3))
+        q = 1e-4 * (m @ m.T)
+        ad = adjoint(d.inverse())
+        tangent = ad @ tangent @ ad.T + increment_tangent_cov(d, q)
+        pending = pending.add(step(k, d, d, q))
+        np.testing.assert_allclose(pending.cov, tangent, rtol=1e-12, atol=1e-18)
 
 
 def test_adjoint_equals_gtsam() -> None:
@@ -315,7 +332,8 @@ def test_keyframe_odometry_equals_the_composed_steps() -> None:
     for k, d in enumerate(deltas):
         pose = pose @ d
         slam.predict(step(k, d, pose))
-        acc, cov = compound_increment(acc, cov, d, STEP_COV)
+        ad = adjoint(d.inverse())
+        acc, cov = acc @ d, ad @ cov @ ad.T + increment_tangent_cov(d, STEP_COV)
     assert slam.keyframe_count == 2
     graph = slam.factor_graph()
     factor = graph.at(1)
@@ -450,6 +468,33 @@ def test_shared_association_mode_uses_the_given_decisions() -> None:
         slam.update(obs, [Association(i, Decision.MATCHED, 8) for i in range(3)])
 
 
+def test_a_match_to_a_landmark_new_in_the_same_batch_is_refused() -> None:
+    """The one rule of ``Observations.check_associations`` (the EKF's too): no policy could
+    have compared an observation with a landmark that did not exist before the batch."""
+    slam = new_slam()
+    pose = Pose2(0.04, 0.0, 0.03)
+    slam.predict(step(0, pose, pose))
+    obs = observe(pose, 20_000_000, [3, 8])
+    before = snapshot(slam)
+    given = [Association(0, Decision.NEW, 3), Association(1, Decision.MATCHED, 3)]
+    with pytest.raises(GraphInputError, match="created NEW in this batch"):
+        slam.update(obs, given)
+    assert snapshot(slam) == before
+
+    class MatchesItsOwnNew(KnownIds):
+        def associate(
+            self, observations: Observations, belief: LandmarkBelief
+        ) -> list[Association]:
+            return given
+
+    own = GraphSlam(GraphConfig(), initial_pose=Pose2.identity(), initial_cov=P0,
+                    policy=MatchesItsOwnNew())
+    own.predict(step(0, pose, pose))
+    with pytest.raises(GraphInputError, match="policy 'known'.*created NEW in this batch"):
+        own.update(obs)
+    assert own.landmark_count == 0
+
+
 # ------------------------------------------------------------------------------------------
 # failures leave the graph unchanged
 # ------------------------------------------------------------------------------------------
@@ -488,7 +533,7 @@ def test_bad_odometry_is_rejected() -> None:
     slam = new_slam()
     drive(slam, 10)
     before = snapshot(slam)
-    with pytest.raises(GraphInputError, match="not finite"):
+    with pytest.raises(GraphInputError, match="increment.x must be a finite number"):
         slam.predict(step(10, Pose2(float("nan"), 0.0, 0.0), Pose2.identity()))
     with pytest.raises(GraphInputError, match="positive semi-definite"):
         slam.predict(step(10, Pose2(0.1, 0.0, 0.0), Pose2.identity(), -STEP_COV))

@@ -13,7 +13,8 @@ from twinslam.compare.runner import run
 from twinslam.frontend.association import Association, KnownPolicy, LandmarkBelief
 from twinslam.frontend.errors import ConfigError
 from twinslam.frontend.pipeline import FrontEnd
-from twinslam.frontend.types import Decision, Observations
+from twinslam.frontend.types import Decision, ObservationOutcome, Observations
+from twinslam.graph.batch import HeldRecord
 from twinslam.graph.reassociation import FitCriteria, HeldObservation, place, unmatch
 from twinslam.graph.slam import GraphConfig, GraphSlam
 from twinslam.sim.run import simulate
@@ -52,7 +53,7 @@ def _solved() -> tuple[gtsam.Values, gtsam.Marginals]:
 
 def _held(frame: int, k: int, point: np.ndarray, index: int = 0) -> HeldObservation:
     r, b = _measure(POSES[k], point)
-    return HeldObservation(1000 * frame, index, frame, X(k), r, b, R.copy())
+    return HeldObservation(1000 * frame, index, frame, X(k), r, b, R.copy(), R.copy())
 
 
 def test_a_held_observation_goes_to_the_one_landmark_it_fits() -> None:
@@ -74,18 +75,40 @@ def test_a_held_observation_goes_to_the_one_landmark_it_fits() -> None:
     assert strict == {0: 2}
 
 
-def test_the_test_takes_the_measurement_variance_at_its_scale() -> None:
+def test_the_test_takes_one_measurement_s_spread() -> None:
     """A held observation 0.01 rad from landmark 0 and 0.04 rad from its neighbour, its
-    covariance inflated 25 times: at that covariance the neighbour is within the margin; at
-    the measurement's own variance (1/25 of it) landmark 0 is the clear best."""
+    factor's covariance inflated 25 times: judged at that covariance the neighbour is within
+    the margin; at one measurement's own spread (1/25 of it) landmark 0 is the clear best."""
     values, marginals = _solved()
     r, b = _measure(POSES[0], np.array([3.0, 0.03]))
-    held = [HeldObservation(0, 0, 0, X(0), r, b, 25.0 * R)]
-    assert place(held, values, marginals, [0, 1, 2], {}, FitCriteria(16.0, 4.0, 2.0)) == {}
-    own = FitCriteria(16.0, 4.0, 2.0, (1 / 25, 1 / 25))
-    assert place(held, values, marginals, [0, 1, 2], {}, own) == {0: 0}
-    assert unmatch([(held[0], 0)], values, marginals, [0, 1, 2], own) == []
-    assert unmatch([(held[0], 0)], values, marginals, [0, 1, 2], FitCriteria(16.0, 4.0, 2.0)) == [0]
+    criteria = FitCriteria(16.0, 4.0, 2.0)
+    inflated = [HeldObservation(0, 0, 0, X(0), r, b, 25.0 * R, 25.0 * R)]
+    own = [HeldObservation(0, 0, 0, X(0), r, b, 25.0 * R, R.copy())]
+    assert place(inflated, values, marginals, [0, 1, 2], {}, criteria) == {}
+    assert place(own, values, marginals, [0, 1, 2], {}, criteria) == {0: 0}
+    assert unmatch([(own[0], 0)], values, marginals, [0, 1, 2], criteria) == []
+    assert unmatch([(inflated[0], 0)], values, marginals, [0, 1, 2], criteria) == [0]
+
+
+def test_the_record_keeps_the_factor_s_and_one_measurement_s_covariance() -> None:
+    """What the graph keeps for the batch: the factor takes ``cov``, the test
+    ``Observations.one_measurement_cov`` (``single_cov`` where the noise model gives it)."""
+    cov = np.repeat((25.0 * R)[None], 2, axis=0)
+    single = np.repeat(R[None], 2, axis=0)
+    outcomes = [ObservationOutcome(0, Decision.REJECTED, None),
+                ObservationOutcome(1, Decision.MATCHED, 7)]
+    for given, expected in ((single, R), (None, 25.0 * R)):
+        obs = Observations(5, np.array([1.0, 2.0]), np.array([0.1, -0.2]), cov,
+                           single_cov=given)
+        record = HeldRecord()
+        record.add_frame(obs, outcomes, X(3), {7: 0}, [(1, 0, 12)])
+        (held,) = record.held
+        ((match, j, factor),) = record.matches
+        assert (held.index, held.pose_key, match.index, j, factor) == (0, X(3), 1, 0, 12)
+        assert record.claimed == {0: {0}}
+        for o in (held, match):
+            np.testing.assert_array_equal(o.cov, 25.0 * R)
+            np.testing.assert_array_equal(o.single_cov, expected)
 
 
 def test_a_match_is_taken_out_unless_its_own_landmark_fits_best_by_the_margin() -> None:
@@ -268,7 +291,3 @@ def test_config_errors_name_the_field() -> None:
         GraphConfig(batch_reassociation_rounds=0)
     with pytest.raises(ConfigError, match="batch_recheck_matches"):
         GraphConfig(batch_recheck_matches="yes")  # type: ignore[arg-type]
-    with pytest.raises(ConfigError, match="batch_reassociation_range_variance_scale"):
-        GraphConfig(batch_reassociation_range_variance_scale=0.0)
-    with pytest.raises(ConfigError, match="batch_reassociation_bearing_variance_scale"):
-        GraphConfig(batch_reassociation_bearing_variance_scale=-1.0)
