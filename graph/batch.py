@@ -218,8 +218,8 @@ def smooth(
                 break
             for h, j in sorted(chosen.items()):
                 o = held[h]
-                f = factor(o.pose_key, L(j), o.range_m, o.bearing_rad, o.cov)
-                graph.add(scaled_factor(f) if calibrate else f)
+                new = factor(o.pose_key, L(j), o.range_m, o.bearing_rad, o.cov)
+                graph.add(scaled_factor(new) if calibrate else new)
                 claimed.setdefault(o.frame, set()).add(j)
                 placed.append((o.stamp_ns, o.index, landmark_ids[j]))
             held = [o for h, o in enumerate(held) if h not in chosen]

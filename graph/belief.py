@@ -90,7 +90,7 @@ def candidate_belief(
         mask |= dist <= pre_gate.radius(isam, last_key, pending, obs)
     cand = np.flatnonzero(mask)
     k = len(cand)
-    ids = np.array([landmark_ids[j] for j in cand], dtype=np.int64)
+    ids = np.array([landmark_ids[int(j)] for j in cand], dtype=np.int64)
     if k == 0:
         return LandmarkBelief(
             pose, ids, np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2, 2)), _no_joint

@@ -29,8 +29,8 @@ configured, re-checks the online matches and places rejected observations
 
 **Failures.**  Everything is validated before GTSAM sees it (:class:`GraphInputError`); a
 ``RuntimeError`` from GTSAM (e.g. an indeterminant system from an under-constrained landmark) is
-translated into :class:`GraphSolveError`, and since a failed ``ISAM2.update`` cannot be rolled
-back, iSAM2 is rebuilt from the kept factors and values.  Either way the graph is unchanged.
+translated into :class:`GraphSolveError` after iSAM2 is rebuilt from the kept factors and
+values (:mod:`twinslam.graph.isam`).  Either way the graph is unchanged.
 """
 
 from __future__ import annotations
@@ -59,11 +59,12 @@ from twinslam.frontend.types import (
     TrajectoryPoint,
     UpdateReport,
 )
-from twinslam.graph.batch import GraphBatchSolution, HeldRecord, lm_params, smooth
+from twinslam.graph.batch import GraphBatchSolution, HeldRecord, smooth
 from twinslam.graph.belief import PreGate, candidate_belief, matched_outcome
 from twinslam.graph.config import GraphConfig, RobustKernel
 from twinslam.graph.errors import GraphInputError, GraphSolveError, describe_gtsam_error
-from twinslam.graph.keyframes import KeyframePolicy, PendingOdometry
+from twinslam.graph.isam import KeptIsam2
+from twinslam.graph.keyframes import KeyframePolicy, PendingOdometry, check_step
 from twinslam.graph.noise import (
     floor_covariance,
     from_gtsam,
@@ -72,6 +73,7 @@ from twinslam.graph.noise import (
     to_gtsam,
     world_to_tangent_cov,
 )
+from twinslam.graph.solution import read_landmarks, read_trajectory
 
 __all__ = ["GraphConfig", "GraphSlam", "RobustKernel"]
 
@@ -114,15 +116,7 @@ class GraphSlam:
             check_covariance(initial_cov, 3, "initial_cov", definite=False, error=GraphInputError),
             self.config.increment_cov_floor,
         )
-        self._isam_params = gtsam.ISAM2Params()
-        self._isam_params.setRelinearizeThreshold(self.config.relinearize_threshold)
-        self._isam_params.relinearizeSkip = self.config.relinearize_skip
-        if self.config.factorization == "qr":
-            self._isam_params.setFactorization("QR")
-        self._isam = gtsam.ISAM2(self._isam_params)
-
-        self._graph = gtsam.NonlinearFactorGraph()  # every factor given to iSAM2, kept
-        self._seeds = gtsam.Values()  # every value's initial guess, kept
+        self._kept = KeptIsam2(self.config)
         self._stamps: list[int | None] = [None]  # keyframe stamps; X(0)'s known at first data
         self._latest = initial_pose  # estimate of the last keyframe
         self._pending = PendingOdometry()
@@ -134,7 +128,6 @@ class GraphSlam:
         self._record = HeldRecord()  # what the batch smoother revisits
         self._version = 0
         self._estimate_cache: tuple[int, Estimate] | None = None
-        self._solves = 0  # successful iSAM2 updates and rebuilds
         self._solution_cache: (
             tuple[int, FloatArray, tuple[IntArray, FloatArray, FloatArray]] | None
         ) = None
@@ -160,7 +153,7 @@ class GraphSlam:
 
     def predict(self, step: OdometryStep) -> None:
         """Compose ``step`` into the odometry since the last keyframe; add a pose when due."""
-        self._check_step(step)
+        check_step(step, self._odom_stamp_ns)
         pending = self._pending.add(step)
         first_stamp = self._stamps[0] if self._stamps[0] is not None else step.prev_stamp_ns
         if self._keyframes.due(pending):
@@ -252,7 +245,7 @@ class GraphSlam:
         if graph.size() > 0:
             self._apply(graph, values, created, new_keyframe, pose_key, stamp)
         if self._holds(associations):
-            base = self._graph.size() - graph.size()  # _commit appended them in order
+            base = self._kept.graph.size() - graph.size()  # _commit appended them in order
             recheck = [(i, j, base + t) for i, j, t in matched_at]
             self._record.add_frame(
                 obs, outcomes, pose_key, self._landmark_index,
@@ -307,13 +300,13 @@ class GraphSlam:
         if self._estimate_cache is not None and self._estimate_cache[0] == self._version:
             return self._estimate_cache[1]
         # the iSAM2 part (keyframe marginal, map) changes only when iSAM2 does
-        if self._solution_cache is None or self._solution_cache[0] != self._solves:
+        if self._solution_cache is None or self._solution_cache[0] != self._kept.solves:
             landmarks = self._landmarks(
                 lambda j: np.asarray(self._isam.calculateEstimatePoint2(L(j))),
                 lambda j: np.asarray(self._isam.marginalCovariance(L(j))),
             )
             cov_last = np.asarray(self._isam.marginalCovariance(self._last_key()))
-            self._solution_cache = (self._solves, cov_last, landmarks)
+            self._solution_cache = (self._kept.solves, cov_last, landmarks)
         _, cov_last, (ids, points, covs) = self._solution_cache
         pose, cov = self._pending.carry(self._latest, cov_last)
         est = self._make_estimate(pose, cov, ids, points, covs)
@@ -332,7 +325,7 @@ class GraphSlam:
         from ``gtsam.Marginals`` at the solution."""
         try:
             s = smooth(
-                self.config, self._graph, self._isam.calculateEstimate(), self._record,
+                self.config, self._kept.graph, self._isam.calculateEstimate(), self._record,
                 self._landmark_ids, self._factor,
             )
         except RuntimeError as exc:
@@ -383,12 +376,12 @@ class GraphSlam:
 
     def factor_graph(self) -> gtsam.NonlinearFactorGraph:
         """A copy of every factor given to iSAM2 (prior, odometry, landmarks), in order."""
-        out: gtsam.NonlinearFactorGraph = self._graph.clone()
+        out: gtsam.NonlinearFactorGraph = self._kept.graph.clone()
         return out
 
     def seed_values(self) -> gtsam.Values:
         """A copy of every variable's initial guess (what iSAM2 received)."""
-        return gtsam.Values(self._seeds)
+        return gtsam.Values(self._kept.seeds)
 
     def isam_factor_count(self) -> int:
         """Number of factors iSAM2 holds (equals ``factor_graph().size()``: no duplicates)."""
@@ -409,6 +402,10 @@ class GraphSlam:
     # ----------------------------------------------------------------------------------------
     # building and solving
     # ----------------------------------------------------------------------------------------
+
+    @property
+    def _isam(self) -> gtsam.ISAM2:
+        return self._kept.isam
 
     def _last_key(self) -> int:
         return int(X(len(self._stamps) - 1))
@@ -492,24 +489,18 @@ class GraphSlam:
         values: gtsam.Values,
         created: dict[int, int] | None = None,
     ) -> None:
-        """One iSAM2 update with only the new factors/values; on failure rebuild and raise.
-
-        ``created`` maps the ids of landmarks new in this update to their index (for messages).
-        """
-        self._check_keys(graph, values)
+        """One iSAM2 update with only the new factors/values (:class:`KeptIsam2`); on failure
+        the graph is as before and :class:`GraphSolveError` is raised.  ``created`` maps the
+        ids of landmarks new in this update to their index (for messages)."""
+        names = {j: lid for lid, j in (created or {}).items()}
+        names.update(enumerate(self._landmark_ids))
         try:
-            self._isam.update(graph, values)
-            self._solves += 1
-        except RuntimeError as exc:
-            names = {j: lid for lid, j in (created or {}).items()}
-            names.update(enumerate(self._landmark_ids))
-            message = describe_gtsam_error(exc, names)
-            log.warning("iSAM2 update failed (%s); rebuilding from the kept graph", message)
-            self._rebuild()
-            raise GraphSolveError(
-                f"GTSAM rejected the update ({message}); the new factors were dropped and the "
-                "graph is as before"
-            ) from exc
+            self._kept.update(graph, values, names)
+        except GraphSolveError:
+            self._version += 1
+            if self._kept.graph.size() > 0:
+                self._latest = from_gtsam(self._isam.calculateEstimatePose2(self._last_key()))
+            raise
 
     def _commit(
         self,
@@ -517,8 +508,7 @@ class GraphSlam:
         values: gtsam.Values,
         landmarks: dict[int, int] | None = None,
     ) -> None:
-        self._graph.push_back(graph)
-        self._seeds.insert(values)
+        self._kept.keep(graph, values)
         for lid, j in sorted((landmarks or {}).items(), key=lambda kv: kv[1]):
             assert j == len(self._landmark_ids)
             self._landmark_index[lid] = j
@@ -534,53 +524,6 @@ class GraphSlam:
         self._commit(graph, values, landmarks)
         self._stamps.append(stamp_ns)
         self._latest = from_gtsam(self._isam.calculateEstimatePose2(self._last_key()))
-
-    def _rebuild(self) -> None:
-        """A fresh iSAM2 from the kept factors, linearised at their LM solution (or the seeds)."""
-        values = self._seeds
-        try:
-            optimizer = gtsam.LevenbergMarquardtOptimizer(
-                self._graph, self._seeds, lm_params(self.config)
-            )
-            values = optimizer.optimize()
-        except RuntimeError:
-            log.warning("LM on the kept graph failed; rebuilding iSAM2 from the seeds")
-        self._isam = gtsam.ISAM2(self._isam_params)
-        self._isam.update(self._graph, values)
-        self._version += 1
-        self._solves += 1
-        if self._graph.size() > 0:
-            self._latest = from_gtsam(self._isam.calculateEstimatePose2(self._last_key()))
-
-    def _check_keys(self, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> None:
-        """Every key of every new factor must have a value (in iSAM2 or new), none twice."""
-        new_keys = values.keys()
-        for key in new_keys:
-            if self._isam.valueExists(key):
-                raise GraphInputError(f"variable {gtsam.DefaultKeyFormatter(key)} already exists")
-        for f in range(graph.size()):
-            factor_keys = graph.at(f).keys()
-            for key in factor_keys:
-                if not (values.exists(key) or self._isam.valueExists(key)):
-                    raise GraphInputError(
-                        f"factor on {gtsam.DefaultKeyFormatter(key)}, which has no value"
-                    )
-
-    def _check_step(self, step: OdometryStep) -> None:
-        d, o = step.delta, step.odom_pose
-        where = f"odometry step at {step.stamp_ns} ns"
-        require_finite(f"{where}: increment", error=GraphInputError, x=d.x, y=d.y, theta=d.theta)
-        check_covariance(step.cov, 3, where, definite=False, error=GraphInputError)
-        if step.stamp_ns < step.prev_stamp_ns:
-            raise GraphInputError(
-                f"{where}: ends before it starts (prev_stamp_ns {step.prev_stamp_ns})"
-            )
-        if self._odom_stamp_ns is not None and step.prev_stamp_ns < self._odom_stamp_ns:
-            raise GraphInputError(
-                f"{where}: starts at {step.prev_stamp_ns} ns, before the previous step ended "
-                f"({self._odom_stamp_ns} ns)"
-            )
-        require_finite(f"{where}: odom_pose", error=GraphInputError, x=o.x, y=o.y, theta=o.theta)
 
     # ----------------------------------------------------------------------------------------
     # reading a solution
@@ -607,34 +550,13 @@ class GraphSlam:
         )
 
     def _landmarks(
-        self,
-        position: Callable[[int], FloatArray],
-        covariance: Callable[[int], FloatArray],
+        self, position: Callable[[int], FloatArray], covariance: Callable[[int], FloatArray]
     ) -> tuple[IntArray, FloatArray, FloatArray]:
-        m = len(self._landmark_ids)
-        ids = np.array(self._landmark_ids, dtype=np.int64)
-        points = np.zeros((m, 2))
-        covs = np.zeros((m, 2, 2))
-        for j in range(m):
-            points[j] = position(j)
-            covs[j] = covariance(j)
-        return ids, points, covs
+        return read_landmarks(self._landmark_ids, position, covariance)
 
     def _trajectory_from(
         self, values: gtsam.Values, covariance: Callable[[int], FloatArray]
     ) -> list[TrajectoryPoint]:
-        out: list[TrajectoryPoint] = []
-        last_cov = np.zeros((3, 3))
-        pose = self._latest
-        for i, stamp in enumerate(self._stamps):
-            pose = from_gtsam(values.atPose2(X(i)))
-            last_cov = covariance(X(i))
-            out.append(
-                TrajectoryPoint(
-                    stamp if stamp is not None else 0, pose, tangent_to_world_cov(pose, last_cov)
-                )
-            )
-        if not self._pending.empty and self._odom_stamp_ns is not None:
-            cur, cov = self._pending.carry(pose, last_cov)
-            out.append(TrajectoryPoint(self._odom_stamp_ns, cur, tangent_to_world_cov(cur, cov)))
-        return out
+        return read_trajectory(
+            values, covariance, self._stamps, self._latest, self._pending, self._odom_stamp_ns
+        )

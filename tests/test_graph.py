@@ -490,7 +490,7 @@ def test_a_match_to_a_landmark_new_in_the_same_batch_is_refused() -> None:
     own = GraphSlam(GraphConfig(), initial_pose=Pose2.identity(), initial_cov=P0,
                     policy=MatchesItsOwnNew())
     own.predict(step(0, pose, pose))
-    with pytest.raises(GraphInputError, match="policy 'known'.*created NEW in this batch"):
+    with pytest.raises(GraphInputError, match=r"policy 'known'.*created NEW in this batch"):
         own.update(obs)
     assert own.landmark_count == 0
 
@@ -533,7 +533,7 @@ def test_bad_odometry_is_rejected() -> None:
     slam = new_slam()
     drive(slam, 10)
     before = snapshot(slam)
-    with pytest.raises(GraphInputError, match="increment.x must be a finite number"):
+    with pytest.raises(GraphInputError, match=r"increment\.x must be a finite number"):
         slam.predict(step(10, Pose2(float("nan"), 0.0, 0.0), Pose2.identity()))
     with pytest.raises(GraphInputError, match="positive semi-definite"):
         slam.predict(step(10, Pose2(0.1, 0.0, 0.0), Pose2.identity(), -STEP_COV))
