@@ -2,9 +2,8 @@
 multiplied by ``1 + s``, with ``s`` one unknown of the whole run.
 
 A camera that measures range from the apparent size of a target reads every range off by the
-same factor when its focal length or the target size is off; one dataset parameter fitted on
-one robot cannot know another robot's camera (MR.CLAM Dataset 6: after the shared range-bias
-model, robot 2 reads ~3 % long, robot 3 ~0).  With ``s`` in the graph the smoother estimates it
+same factor when its focal length or the target size is off, and a range model fitted on one
+camera does not know another's.  With ``s`` in the graph the smoother estimates it
 from the data: odometry fixes the metric scale of the trajectory, so a landmark seen from
 several places fixes the scale of its ranges.
 

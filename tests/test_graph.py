@@ -690,3 +690,21 @@ def test_estimate_between_keyframes_carries_the_pending_odometry() -> None:
     np.testing.assert_allclose(after.pose_cov, expected, rtol=1e-9, atol=1e-18)
     np.testing.assert_array_equal(after.landmarks, before.landmarks)
     assert after.stamp_ns == 220_000_000
+
+
+def test_the_graph_declares_its_capabilities_and_returns_a_batch_solution() -> None:
+    """What the runner asks by type: heading updates and a smoother whose ``batch()`` is a
+    ``BatchSolution`` (its diagnostics also readable as attributes)."""
+    from twinslam.frontend.backend import BatchSolution, HeadingUpdates, Smoother
+
+    slam = new_slam()
+    drive(slam, 30)
+    assert isinstance(slam, Smoother)
+    assert isinstance(slam, HeadingUpdates)
+    result = slam.batch()
+    assert isinstance(result, BatchSolution)
+    assert set(result.diagnostics) == {"iterations", "initial_error", "final_error"}
+    assert result.iterations == result.diagnostics["iterations"] >= 1
+    assert result.final_error == result.diagnostics["final_error"] <= result.initial_error
+    assert result.range_scale is None and result.range_scale_std is None
+    assert len(result.trajectory) == slam.keyframe_count
