@@ -706,5 +706,6 @@ def test_the_graph_declares_its_capabilities_and_returns_a_batch_solution() -> N
     assert set(result.diagnostics) == {"iterations", "initial_error", "final_error"}
     assert result.iterations == result.diagnostics["iterations"] >= 1
     assert result.final_error == result.diagnostics["final_error"] <= result.initial_error
-    assert result.range_scale is None and result.range_scale_std is None
+    assert result.range_scale is None
+    assert result.range_scale_std is None
     assert len(result.trajectory) == slam.keyframe_count
