@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from metrics_json import without_runtimes
 
 from twinslam.compare.config import (
     RunConfig,
@@ -394,19 +395,6 @@ def test_short_slice_unknown_association(kind: str) -> None:
 # --------------------------------------------------------------------------------------------
 
 
-def _without_runtimes(value: object) -> object:
-    """``metrics.json`` less what measures wall-clock time."""
-    if isinstance(value, dict):
-        return {
-            k: _without_runtimes(v)
-            for k, v in value.items()
-            if not any(word in k for word in ("runtime", "time_s", "_ms", "per_step"))
-        }
-    if isinstance(value, list):
-        return [_without_runtimes(v) for v in value]
-    return value
-
-
 @needs_data
 def test_rerun_from_the_saved_config_reproduces_an_mrclam_run(tmp_path: Path) -> None:
     """`twinslam run --mrclam ... --robot 3 --association jcbb` (its first 60 s), then
@@ -421,7 +409,7 @@ def test_rerun_from_the_saved_config_reproduces_an_mrclam_run(tmp_path: Path) ->
     assert main(["run", "--config", str(first / "config.yaml"), "--out", str(second)]) == 0
     a = json.loads((first / "metrics.json").read_text(encoding="utf-8"))
     b = json.loads((second / "metrics.json").read_text(encoding="utf-8"))
-    assert _without_runtimes(a) == _without_runtimes(b)
+    assert without_runtimes(a) == without_runtimes(b)
     # the saved file holds the source's recommended options, written out
     saved = load_config(first / "config.yaml")
     assert saved.association.careful.enabled

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from metrics_json import without_runtimes
 
 from twinslam.compare.config import SourceConfig
 from twinslam.compare.runner import run
@@ -116,18 +117,6 @@ def test_shared_association_is_explicit_wiring() -> None:
         )
 
 
-def _without_runtimes(value: object) -> object:
-    if isinstance(value, dict):
-        return {
-            k: _without_runtimes(v)
-            for k, v in value.items()
-            if not any(word in k for word in ("runtime", "time_s", "_ms", "per_step"))
-        }
-    if isinstance(value, list):
-        return [_without_runtimes(v) for v in value]
-    return value
-
-
 def test_rerun_from_the_saved_config_reproduces_a_simulated_run(tmp_path: Path) -> None:
     from twinslam.compare.cli import main
 
@@ -137,7 +126,7 @@ def test_rerun_from_the_saved_config_reproduces_a_simulated_run(tmp_path: Path) 
     assert main(["run", "--config", str(first / "config.yaml"), "--out", str(second)]) == 0
     a = json.loads((first / "metrics.json").read_text(encoding="utf-8"))
     b = json.loads((second / "metrics.json").read_text(encoding="utf-8"))
-    assert _without_runtimes(a) == _without_runtimes(b)
+    assert without_runtimes(a) == without_runtimes(b)
     # the noise models the simulator supplied are written into the saved configuration
     saved = (first / "config.yaml").read_text(encoding="utf-8")
     assert "wheel:" in saved
