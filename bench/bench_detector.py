@@ -25,6 +25,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from twinslam.compare.metrics import batch_nees
 from twinslam.frontend.cylinders import CylinderDetector, DetectorConfig
 from twinslam.frontend.se2 import Pose2, wrap_angle
 from twinslam.frontend.types import FloatArray, Recording, ScanSample, TruthSample
@@ -84,7 +85,8 @@ def evaluate(
     mount = recording.robot.lidar_mount
     eligible = found = detections = false = unoccluded = unoccluded_found = 0
     sq_errors: list[float] = []
-    nees: list[float] = []
+    innovations: list[FloatArray] = []  # measured minus true (range, bearing) per detection
+    covs: list[FloatArray] = []
     scans = recording.of_type(ScanSample)[::every]
     for scan in scans:
         base = _truth_at(truth, scan.stamp_ns)
@@ -105,7 +107,7 @@ def evaluate(
         dist = np.hypot(*(centres - lidar.translation).T)
         is_eligible = (beams >= ELIGIBLE_BEAMS) & (dist <= ELIGIBLE_RANGE_M)
         world: FloatArray = base.apply(det.centers_base) if len(det) else np.zeros((0, 2))
-        for j in np.flatnonzero(is_eligible):
+        for j in np.flatnonzero(is_eligible).tolist():
             eligible += 1
             hit = len(world) > 0 and np.min(np.hypot(*(world - centres[j]).T)) < MATCH_M
             found += hit
@@ -133,7 +135,8 @@ def evaluate(
                     ),
                 ]
             )
-            nees.append(float(y @ np.linalg.solve(det.observations.cov[i], y)))
+            innovations.append(y)
+            covs.append(det.observations.cov[i])
     return Figures(
         len(scans),
         eligible,
@@ -143,7 +146,9 @@ def evaluate(
         detections,
         false,
         math.sqrt(statistics.fmean(sq_errors)) if sq_errors else math.nan,
-        statistics.fmean(nees) if nees else math.nan,
+        statistics.fmean(batch_nees(np.array(innovations), np.array(covs)).tolist())
+        if covs
+        else math.nan,
     )
 
 

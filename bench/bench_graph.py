@@ -29,6 +29,7 @@ from dataclasses import replace
 import gtsam
 import numpy as np
 
+from twinslam.compare.metrics import trajectory_errors
 from twinslam.ekf.slam import EkfConfig, EkfSlam
 from twinslam.frontend.association import KnownPolicy
 from twinslam.frontend.backend import Backend
@@ -200,12 +201,11 @@ def backends(recording: Recording) -> tuple[EkfSlam, GraphSlam]:
 
 
 def rmse(recording: Recording, trajectory: Sequence[TrajectoryPoint]) -> float:
-    truth = recording.truth()
-    stamps = np.array([t.stamp_ns for t in truth])
-    xy = np.array([[t.pose.x, t.pose.y] for t in truth])
-    est = np.array([[p.pose.x, p.pose.y] for p in trajectory])
-    idx = np.clip(np.searchsorted(stamps, [p.stamp_ns for p in trajectory]), 0, len(stamps) - 1)
-    return math.sqrt(float(np.mean(np.sum((est - xy[idx]) ** 2, axis=1))))
+    """ATE RMSE [m] against the simulator's ground truth, as ``twinslam run`` reports it."""
+    errors = trajectory_errors(recording.truth(), trajectory)
+    if errors is None or errors.ate_rmse_m is None:
+        raise RuntimeError(f"{recording.name}: no estimated pose is at a ground-truth stamp")
+    return errors.ate_rmse_m
 
 
 def tb3_run(duration_s: float) -> None:
@@ -256,11 +256,11 @@ def accuracy(world: str, seeds: Sequence[int]) -> None:
             table[name].append((pose.distance_to(end), rmse(recording, traj)))
     for name in names:
         final = np.array([v[0] for v in table[name]])
-        traj = np.array([v[1] for v in table[name]])
-        per_seed = " ".join(f"{1e3 * v:5.2f}" for v in traj)
+        ate = np.array([v[1] for v in table[name]])
+        per_seed = " ".join(f"{1e3 * v:5.2f}" for v in ate)
         print(
             f"    {name:14s} final position error mean {1e3 * final.mean():6.2f} mm, trajectory "
-            f"RMSE mean {1e3 * traj.mean():6.2f} mm (per seed: {per_seed})"
+            f"RMSE mean {1e3 * ate.mean():6.2f} mm (per seed: {per_seed})"
         )
     ekf_rmse = np.mean([v[1] for v in table["ekf"]])
     for name in names[1:]:

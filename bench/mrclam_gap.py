@@ -17,8 +17,9 @@ its batch solution):
 
 Reading the table: ``kept`` close to ``jcbb`` and far above ``known``: the gap is what the
 policy held back, not its mistakes.  ``kept`` close to ``known`` while ``jcbb`` is far above:
-the wrong assignments did the damage.  ATE is the report's (position RMSE against Vicon on the
-10 Hz grid, no alignment).
+the wrong assignments did the damage.  ATE is the report's, the one ``metrics.json`` of
+``twinslam run`` holds (``compare.metrics.trajectory_errors``: position RMSE against Vicon, no
+alignment).
 
 Usage::
 
@@ -42,7 +43,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from mrclam_report import (
     DEFAULT_DATA,
-    Truth,
     backend_result,
     pass_config,
     print_table,
@@ -92,15 +92,14 @@ def gap(data: Path, robot: int, kind: str) -> Gap:
     """The four passes of the module docstring for one robot and back end."""
     known_cfg = pass_config(data, robot, "known", kind)
     rec = load_recording(known_cfg)
-    truth = Truth.of(rec)
 
     def ate(config: RunConfig, recording: Recording, association: str) -> float:
         result = run_config(config, recording=recording, progress=False)
-        return backend_result(kind, association, result, recording, truth).ate_m
+        return backend_result(kind, association, result, recording, config.metrics).ate_m
 
     unknown_cfg = pass_config(data, robot, "jcbb", kind)
     result = run_config(unknown_cfg, recording=rec, progress=False)
-    jcbb_m = backend_result(kind, "jcbb", result, rec, truth).ate_m
+    jcbb_m = backend_result(kind, "jcbb", result, rec, unknown_cfg.metrics).ate_m
     online = result.estimators[kind]
     scored = result.estimators.get("graph_batch") or online
     scores = association_scores(scored.associations)
@@ -169,7 +168,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         ]
         for g in gaps
     ]
-    print("ATE [m] against Vicon, 10 Hz grid; ratios to known association")
+    print("ATE [m] against Vicon, no alignment; ratios to known association")
     print_table(
         [
             "backend",

@@ -6,15 +6,16 @@ Dataset", IJRR 30(8), 2011.
 Usage::
 
     python bench/mrclam_report.py [--data DIR] [--robots 1 2 3 4 5] [--fit-robot 3]
-                                  [--no-backends] [--slice START END]
+                                  [--params FILE] [--no-fit] [--no-backends]
+                                  [--runs ekf:known graph:jcbb ...]
 
 Sections printed:
 
 1. ``fit``: the dataset parameters re-derived from ONE robot (``--fit-robot``, default 3: the
    robot with the most landmark measurements), printed next to the values shipped in
    ``compare/datasets/mrclam.yaml`` so the file can be checked against the method it documents.
-2. ``data``: per robot, sample counts, spans, odometry gaps, dead-reckoning position RMSE against
-   Vicon at 10 Hz over the ground-truth span (velocity odometry from the first Vicon pose), and
+2. ``data``: per robot, sample counts, spans, odometry gaps, dead-reckoning ATE RMSE against
+   Vicon (velocity odometry from the first Vicon pose; evaluation below), and
    the residuals of the landmark measurements against ground truth (raw and after the camera
    model's range correction): median, MAD-based standard deviation, outlier fractions.
 3. ``backends``: per robot, one pass of the comparison layer per association -- exactly what
@@ -23,10 +24,10 @@ Sections printed:
    EKF and the iSAM2 graph on the same front-end output) -- with known association (barcodes,
    gated against misreads) and unknown association (``mahalanobis`` and ``jcbb`` wrapped in the
    careful rules of ``TentativePolicy``; the barcodes only score the assignments).  Figures: ATE
-   RMSE at 10 Hz (no alignment; the graph after its final batch LM), landmark count, landmark
-   RMSE after a rigid 2-D fit (Umeyama, no scale; each true landmark paired with the estimated
-   landmark most of its observations went to), EKF median pose NEES on the 10 Hz grid, the share
-   of assignments to the landmark whose majority owner is the observation's true landmark
+   RMSE (no alignment; the graph after its final batch LM), landmark count, landmark RMSE after
+   a rigid 2-D fit (Umeyama, no scale; each true landmark paired with the estimated landmark
+   most of its observations went to), EKF median pose NEES, the share of assignments to the
+   landmark whose majority owner is the observation's true landmark
    (``compare.metrics.association_scores``), and runtime as a multiple of real time over the
    truth span (the pass's front end -- odometry, observations -- plus that back end's
    predict/associate/update calls; the batch LM and metrics excluded).  Updates a back end
@@ -38,9 +39,11 @@ Sections printed:
 Runtime: 7-10 minutes for all five robots, six passes each (one back end and one association
 per pass, each in a fresh process, as one ``twinslam run`` is), on two cores.
 
-Evaluation grid: every 100 ms over ``metadata["truth_span_ns"]``, skipping stamps that fall in a
-ground-truth gap longer than 0.5 s (robot 4 has two of ~2 s).  Ground truth and estimates are
-interpolated linearly there (heading through its unwrapped sequence).
+Evaluation: the CLI's, from :mod:`twinslam.compare.metrics` with the default ``metrics``
+options of the run configuration (:func:`~twinslam.compare.metrics.trajectory_errors`: every
+Vicon stamp paired with the nearest estimated pose within ``metrics.max_time_diff_s``, no
+interpolation; the median NEES of :func:`~twinslam.compare.metrics.consistency`), so that ATE
+and NEES are the figures ``metrics.json`` of the same ``twinslam run`` holds.
 """
 
 from __future__ import annotations
@@ -59,13 +62,21 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from evo.core import geometry
 from scipy.optimize import least_squares, minimize
 
-from twinslam.compare.config import RunConfig, SourceConfig, mrclam_backend_options
-from twinslam.compare.metrics import association_scores
+from twinslam.compare.config import MetricsConfig, RunConfig, SourceConfig, mrclam_backend_options
+from twinslam.compare.metrics import (
+    Alignment,
+    TrajectoryErrors,
+    alignment_transform,
+    association_scores,
+    consistency,
+    nis_series,
+    trajectory_errors,
+)
 from twinslam.compare.runner import RunResult, load_recording, run_config
 from twinslam.frontend.association import AssociationConfig
+from twinslam.frontend.config import build
 from twinslam.frontend.noise import RangeBearingNoise, VelocityNoise
 from twinslam.frontend.odometry import VelocityOdometry
 from twinslam.frontend.se2 import wrap_angles
@@ -84,20 +95,22 @@ from twinslam.frontend.types import (
     IntArray,
     LandmarkSample,
     Recording,
+    TrajectoryPoint,
     TruthSample,
     VelocitySample,
 )
 
 DEFAULT_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "mrclam"
 DEFAULT_DATA = DEFAULT_DATA / "MRCLAM_Dataset6"
-GRID_NS = 100_000_000  # 10 Hz
 TRUTH_GAP_NS = 500_000_000
+#: How the data section measures dead reckoning: the run configuration's default judge.
+METRICS = MetricsConfig()
 
 log = logging.getLogger("mrclam_report")
 
 
 # --------------------------------------------------------------------------------------------
-# ground truth and evaluation grid
+# ground truth
 # --------------------------------------------------------------------------------------------
 
 
@@ -119,16 +132,6 @@ class Truth:
     def at(self, stamps_ns: IntArray) -> FloatArray:
         return interpolate(self.stamps_ns, self.xyt, stamps_ns)
 
-    def grid(self, start_ns: int | None = None, end_ns: int | None = None) -> IntArray:
-        """10 Hz stamps inside the truth span (and ``[start, end]``), outside truth gaps."""
-        lo = int(self.stamps_ns[0]) if start_ns is None else max(start_ns, int(self.stamps_ns[0]))
-        hi = int(self.stamps_ns[-1]) if end_ns is None else min(end_ns, int(self.stamps_ns[-1]))
-        grid = np.arange(lo, hi + 1, GRID_NS, dtype=np.int64)
-        after = np.clip(np.searchsorted(self.stamps_ns, grid, side="left"), 1, len(self) - 1)
-        gap = self.stamps_ns[after] - self.stamps_ns[after - 1]
-        out: IntArray = grid[gap <= TRUTH_GAP_NS]
-        return out
-
     def __len__(self) -> int:
         return len(self.stamps_ns)
 
@@ -143,28 +146,39 @@ def interpolate(stamps_ns: IntArray, xyt: FloatArray, at_ns: IntArray) -> FloatA
     )
 
 
-def position_rmse(truth: Truth, stamps_ns: IntArray, xyt: FloatArray, grid: IntArray) -> float:
-    est = interpolate(stamps_ns, xyt, grid)
-    ref = truth.at(grid)
-    return float(np.sqrt(np.mean(np.sum((est[:, :2] - ref[:, :2]) ** 2, axis=1))))
-
-
 # --------------------------------------------------------------------------------------------
 # dead reckoning and measurement residuals
 # --------------------------------------------------------------------------------------------
 
 
-def dead_reckoning(recording: Recording, noise: VelocityNoise) -> tuple[IntArray, FloatArray]:
-    """Velocity odometry from the first Vicon pose: stamps and ``(x, y, theta)`` per step."""
+def dead_reckoning(recording: Recording, noise: VelocityNoise) -> list[TrajectoryPoint]:
+    """Velocity odometry from the first Vicon pose, one point per step (its covariance is not
+    accumulated here: NaN, so that no NEES is taken of it)."""
     odom = VelocityOdometry(noise, recording.initial_pose)
-    stamps = [recording.start_ns]
-    poses = [recording.initial_pose.as_array()]
+    unknown = np.full((3, 3), math.nan)
+    points = [TrajectoryPoint(recording.start_ns, recording.initial_pose, unknown)]
     for sample in recording.of_type(VelocitySample):
         step = odom.step(sample)
         if step is not None:
-            stamps.append(step.stamp_ns)
-            poses.append(step.odom_pose.as_array())
-    return np.array(stamps, dtype=np.int64), np.array(poses)
+            points.append(TrajectoryPoint(step.stamp_ns, step.odom_pose, unknown))
+    return points
+
+
+def errors_of(
+    truth: Sequence[TruthSample], points: Sequence[TrajectoryPoint], metrics: MetricsConfig
+) -> TrajectoryErrors | None:
+    """The trajectory errors ``twinslam run`` reports for ``points`` under ``metrics``."""
+    return trajectory_errors(
+        truth,
+        points,
+        alignment=Alignment(metrics.alignment),
+        max_time_diff_s=metrics.max_time_diff_s,
+    )
+
+
+def ate_of(errors: TrajectoryErrors | None) -> float:
+    """ATE RMSE [m] (NaN when no pose could be associated with ground truth)."""
+    return math.nan if errors is None or errors.ate_rmse_m is None else errors.ate_rmse_m
 
 
 @dataclass(frozen=True)
@@ -461,7 +475,7 @@ def rigid_fit_rmse(est: FloatArray, ref: FloatArray) -> float:
     """RMSE of ``est`` points after the least-squares rigid 2-D fit onto ``ref`` (Umeyama)."""
     if len(est) < 2:
         return math.nan
-    r, t, _ = geometry.umeyama_alignment(est.T, ref.T, with_scale=False)
+    r, t = alignment_transform(ref, est, Alignment.SE2)
     moved = (r @ est.T).T + t
     return float(np.sqrt(np.mean(np.sum((moved - ref) ** 2, axis=1))))
 
@@ -474,7 +488,7 @@ def pass_config(data: Path, robot: int, association: str, kind: str) -> RunConfi
         RunConfig(),
         source=SourceConfig(mrclam=str(data), robot=robot),
         sensor="fake",
-        association=dataclasses.replace(AssociationConfig(), policy=association),
+        association=build(AssociationConfig, {"policy": association}, "association"),
         backends=(kind,),  # type: ignore[arg-type]
         batch=kind == "graph",
         **mrclam_backend_options(),
@@ -486,31 +500,24 @@ def backend_result(
     association: str,
     result: RunResult,
     recording: Recording,
-    truth: Truth,
+    metrics: MetricsConfig,
 ) -> BackendResult:
-    """The figures of one back end of a pass (the graph's trajectory and map: its batch LM)."""
+    """The figures of one back end of a pass (the graph's trajectory and map: its batch LM),
+    ATE and NEES as ``metrics.json`` of the same run holds them (``metrics``: the pass's
+    ``RunConfig.metrics``)."""
     run_ = result.estimators[kind]
     if run_.error is not None:
         raise RuntimeError(f"{kind} failed on {recording.name}: {run_.error}")
     smoothed = result.estimators.get("graph_batch") if kind == "graph" else None
-    traj = (smoothed or run_).trajectory
     est = (smoothed or run_).final
     assert est is not None
     lo, hi = recording.metadata["truth_span_ns"]
-    stamps = np.array([p.stamp_ns for p in traj], dtype=np.int64)
-    xyt = np.array([p.pose.as_array() for p in traj])
-    xyt[:, 2] = np.unwrap(xyt[:, 2])
-    grid = truth.grid(lo, hi)
-    ate = position_rmse(truth, stamps, xyt, grid)
+    errors = errors_of(result.truth, (smoothed or run_).trajectory, metrics)
 
     nees = math.nan
-    if kind == "ekf":
-        pick = np.clip(np.searchsorted(stamps, grid, side="right") - 1, 0, len(stamps) - 1)
-        ref = truth.at(stamps[pick])
-        err = xyt[pick] - ref
-        err[:, 2] = wrap_angles(err[:, 2])
-        covs = np.array([traj[i].cov for i in pick])
-        nees = float(np.median(np.einsum("ni,nij,nj->n", err, np.linalg.inv(covs), err)))
+    if kind == "ekf" and errors is not None:
+        median = consistency(errors.nees, nis_series(run_.reports)).nees_median
+        nees = math.nan if median is None else median
 
     # the graph's as its batch smoother used them (with the rejected observations it placed)
     pairs_ = (smoothed or run_).associations
@@ -539,7 +546,7 @@ def backend_result(
     return BackendResult(
         backend=kind,
         association=association,
-        ate_m=ate,
+        ate_m=ate_of(errors),
         landmarks=len(est.landmark_ids),
         landmark_rmse_m=rigid_fit_rmse(est_pts, ref_pts),
         median_nees=nees,
@@ -612,9 +619,8 @@ def section_data(data: Path, robots: Sequence[int], params: MrclamParams) -> Non
         c = rec.metadata["counts"]
         lo, hi = rec.metadata["truth_span_ns"]
         truth = Truth.of(rec)
-        grid = truth.grid()
-        st, xyt = dead_reckoning(rec, params.motion)
-        dr = position_rmse(truth, st, xyt, grid)
+        dead = dead_reckoning(rec, params.motion)
+        dr = ate_of(errors_of(rec.of_type(TruthSample), dead, METRICS))
         vel = rec.of_type(VelocitySample)
         path_m = float(np.sum(np.hypot(*np.diff(truth.xyt[:, :2], axis=0).T)))
         rows.append(
@@ -725,12 +731,13 @@ def one_pass(data: Path, robot: int, kind: str, association: str) -> BackendResu
     config = pass_config(data, robot, association, kind)
     rec = load_recording(config)
     result = run_config(config, recording=rec, progress=False)
-    return backend_result(kind, association, result, rec, Truth.of(rec))
+    return backend_result(kind, association, result, rec, config.metrics)
 
 
 def section_backends(data: Path, robots: Sequence[int], runs: Sequence[tuple[str, str]]) -> None:
-    print("== back ends: ATE RMSE at 10 Hz over the truth span, no alignment; landmark RMSE")
-    print("   after a rigid 2-D fit; 'right' = associations to the true landmark (majority owner)")
+    print("== back ends: ATE RMSE at the Vicon stamps, no alignment, and median NEES (as in")
+    print("   metrics.json); landmark RMSE after a rigid 2-D fit; 'right' = associations to the")
+    print("   true landmark (majority owner)")
     results: list[tuple[int, BackendResult]] = []
     # one fresh process per pass, as a user's `twinslam run` is: in one long process the passes
     # before slowed later ones (robot 5's EKF + jcbb ran at 285x after 29 other passes, 376x
@@ -824,7 +831,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not args.no_backends:
         print()
         runs = RUNS if args.runs is None else [tuple(r.split(":")) for r in args.runs]
-        section_backends(args.data, robots, runs)  # type: ignore[arg-type]
+        section_backends(args.data, robots, runs)
     return 0
 
 
