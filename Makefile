@@ -19,15 +19,23 @@ demo: $(STAMP)
 
 test: lint typecheck pytest
 
-lint: $(STAMP)
-	$(BIN)/ruff check $(PACKAGES) tests bench
+# tools/ (maintenance scripts) is linted once it exists.
+LINTED := $(PACKAGES) tests bench $(wildcard tools)
 
-# mypy sees the packages under their installed names (twinslam.<folder>) through a link tree.
+lint: $(STAMP)
+	$(BIN)/ruff check $(LINTED)
+
+# mypy sees the packages under their installed names (twinslam.<folder>) through a link tree,
+# and beside them tests/ (as tests.*, with the relaxations of pyproject's override) and bench/
+# (whose scripts import each other by their bare names, hence bench on the search path).
+TYPECHECKED := twinslam tests bench
+
 typecheck: $(STAMP)
 	@rm -rf build/typecheck && mkdir -p build/typecheck/twinslam
 	@for p in $(PACKAGES); do ln -s ../../../$$p build/typecheck/twinslam/$$p; done
-	cd build/typecheck && ../../$(BIN)/mypy --strict --config-file ../../pyproject.toml \
-		$(addprefix -p twinslam.,$(PACKAGES))
+	@for d in $(filter-out twinslam,$(TYPECHECKED)); do ln -s ../../$$d build/typecheck/$$d; done
+	cd build/typecheck && MYPYPATH=bench ../../$(BIN)/mypy --strict --explicit-package-bases \
+		--config-file ../../pyproject.toml $(TYPECHECKED)
 
 pytest: $(STAMP)
 	$(BIN)/pytest

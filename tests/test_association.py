@@ -9,6 +9,7 @@ import math
 
 import numpy as np
 import pytest
+from numpy.typing import ArrayLike
 from scipy.stats import chi2
 
 from twinslam.frontend.association import (
@@ -32,7 +33,7 @@ SIGMA_B = 0.01
 R_OBS = np.diag([SIGMA_R**2, SIGMA_B**2])
 
 
-def observe(pose: Pose2, points: FloatArray, *, ids: list[int] | None = None) -> Observations:
+def observe(pose: Pose2, points: ArrayLike, *, ids: list[int] | None = None) -> Observations:
     """Exact range-bearing observations of world ``points`` from ``pose``."""
     rel = pose.inverse().apply(np.asarray(points, dtype=np.float64).reshape(-1, 2))
     r = np.hypot(rel[:, 0], rel[:, 1])
@@ -45,7 +46,7 @@ def observe(pose: Pose2, points: FloatArray, *, ids: list[int] | None = None) ->
 
 def belief(
     pose: Pose2,
-    positions: FloatArray,
+    positions: ArrayLike,
     *,
     pose_std: tuple[float, float, float] = (0.02, 0.02, 0.01),
     landmark_std: float = 0.02,
@@ -237,7 +238,7 @@ def test_mahalanobis_matches_are_chi_square_distributed() -> None:
         assert all(a.decision is Decision.MATCHED for a in out)
         assert [a.landmark_id for a in out] == [10, 11, 12, 13]
         d2s += [a.distance for a in out]
-    total = float(np.sum(d2s))
+    total = float(np.sum(np.asarray(d2s, dtype=np.float64)))
     dof = 2 * len(d2s)
     assert chi2.ppf(0.001, dof) < total < chi2.ppf(0.999, dof)
 
@@ -340,7 +341,7 @@ def test_jcbb_drops_pairings_a_distant_look_alike_constellation_explains_as_well
     obs, bel = _look_alike_pairs(0.1)
     out = policy.associate(obs, bel)
     assert decisions(out) == [(Decision.MATCHED, 10), (Decision.MATCHED, 11)]
-    assert policy.last_ambiguous == ()
+    assert len(policy.last_ambiguous) == 0
 
 
 def test_jcbb_ambiguity_radius_leaves_a_neighbour_swap_to_the_best_hypothesis() -> None:
@@ -405,7 +406,7 @@ def test_jcbb_priced_search_finds_the_least_cost_hypothesis(seed: int) -> None:
     cands = [[None, *np.flatnonzero(d2[i] < policy.match_gate_d2).tolist()] for i in range(3)]
     pairable = sorted((i for i in range(3) if len(cands[i]) > 1), key=lambda i: len(cands[i]))
     gates = chi2.ppf(0.999, 2 * np.arange(1, 4))
-    best = (math.inf, [])
+    best: tuple[float, list[tuple[int, int]]] = (math.inf, [])
     for choice in itertools.product(*(cands[i] for i in pairable)):
         pairs = [(i, j) for i, j in zip(pairable, choice, strict=True) if j is not None]
         if len({j for _, j in pairs}) < len(pairs):
@@ -417,7 +418,11 @@ def test_jcbb_priced_search_finds_the_least_cost_hypothesis(seed: int) -> None:
         if score < best[0]:
             best = (score, pairs)
     out = policy.associate(obs, bel)
-    got = sorted((a.index, int(a.landmark_id) - 10) for a in out if a.decision is Decision.MATCHED)
+    got = sorted(
+        (a.index, int(a.landmark_id) - 10)
+        for a in out
+        if a.decision is Decision.MATCHED and a.landmark_id is not None
+    )
     assert got == sorted(best[1]), (got, best)
 
 

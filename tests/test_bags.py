@@ -247,6 +247,7 @@ def test_hand_made_recording_round_trips(tmp_path: Path, name: str, storage: Any
     np.testing.assert_allclose(
         bare.robot.lidar_mount.as_array(), rec.robot.lidar_mount.as_array(), atol=1e-15
     )
+    assert isinstance(rec.samples[1], TruthSample)
     assert bare.initial_pose == rec.samples[1].pose  # the first truth pose, without a sidecar
 
 

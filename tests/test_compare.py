@@ -542,8 +542,8 @@ def test_the_pass_scores_every_assignment_against_the_true_ids(policy: str) -> N
     backends: list[Backend] = [
         EkfSlam(EkfConfig(), initial_pose=rec.initial_pose, initial_cov=p0, policy=policy_object()),  # type: ignore[arg-type]
         GraphSlam(
-            GraphConfig(), initial_pose=rec.initial_pose, initial_cov=p0, policy=policy_object()
-        ),  # type: ignore[arg-type]
+            GraphConfig(), initial_pose=rec.initial_pose, initial_cov=p0, policy=policy_object()  # type: ignore[arg-type]
+        ),
     ]
     result = run(rec, FrontEnd(rec, sensor="fake"), backends, progress=False)
     ev = evaluate(result)

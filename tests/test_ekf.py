@@ -677,7 +677,7 @@ def _pair_filter(config: EkfConfig, name: str, second: list[Association]) -> Ekf
         config,
         initial_pose=Pose2(0.0, 0.0, 0.0),
         initial_cov=1e-4 * np.eye(3),
-        policy=_Scripted(name, _PAIR_NEW, second),  # type: ignore[arg-type]
+        policy=_Scripted(name, _PAIR_NEW, second),
     )
     ekf.update(_PAIR_OBS)
     step = Pose2(0.5, 0.0, 0.0)
@@ -1174,7 +1174,7 @@ def test_first_estimates_jacobians_keep_the_unobservable_heading_uncertainty() -
     lowest = {}
     error = {}
     for jacobians in ("current", "first_estimates", "observability_constrained"):
-        config = EkfConfig(jacobians=jacobians)  # type: ignore[arg-type]
+        config = EkfConfig(jacobians=jacobians)
         result = run_recording(
             simulate("landmark_field", seed=0, duration_s=120.0),
             sensor="fake",

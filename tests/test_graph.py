@@ -107,7 +107,7 @@ def new_slam(config: GraphConfig | None = None, pose: Pose2 | None = None) -> Gr
     )
 
 
-def numeric_jacobian(f, x0: FloatArray, h: float = 1e-6) -> FloatArray:  # type: ignore[no-untyped-def]
+def numeric_jacobian(f, x0: FloatArray, h: float = 1e-6) -> FloatArray:
     cols = []
     for i in range(len(x0)):
         e = np.zeros(len(x0))
@@ -129,7 +129,7 @@ def test_increment_cov_is_the_logmap_jacobian_of_additive_noise() -> None:
 
     jac = numeric_jacobian(err, np.zeros(3))
     c, s = math.cos(delta.theta), math.sin(delta.theta)
-    np.testing.assert_allclose(jac, [[c, s, 0], [-s, c, 0], [0, 0, 1]], atol=1e-8)
+    np.testing.assert_allclose(jac, [[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]], atol=1e-8)
     np.testing.assert_allclose(increment_tangent_cov(delta, STEP_COV), jac @ STEP_COV @ jac.T,
                                rtol=1e-7, atol=1e-15)
 
@@ -199,6 +199,7 @@ def test_range_bearing_noise_is_in_gtsam_bearing_range_order() -> None:
     np.testing.assert_allclose(diag.sigmas(), [0.01, 0.05])
     full = np.array([[4e-4, 1e-5], [1e-5, 1e-4]])
     model = range_bearing_noise(full)
+    assert isinstance(model, gtsam.noiseModel.Gaussian)
     np.testing.assert_allclose(np.asarray(model.covariance()), full[::-1, ::-1], rtol=1e-12)
 
 
@@ -321,7 +322,9 @@ def test_keyframe_odometry_equals_the_composed_steps() -> None:
     factor = graph.at(1)
     assert isinstance(factor, gtsam.BetweenFactorPose2)
     assert from_gtsam(factor.measured()).distance_to(acc) < 1e-15
-    np.testing.assert_allclose(np.asarray(factor.noiseModel().covariance()), cov, rtol=1e-9)
+    noise = factor.noiseModel()
+    assert isinstance(noise, gtsam.noiseModel.Gaussian)
+    np.testing.assert_allclose(np.asarray(noise.covariance()), cov, rtol=1e-9)
 
 
 def test_isam2_gets_each_factor_once_and_each_landmark_once() -> None:
@@ -528,7 +531,7 @@ def test_gtsam_failure_is_translated_and_the_graph_rebuilt() -> None:
 def test_robust_kernel_limits_an_outlier() -> None:
     results = {}
     for kernel in ("none", "huber"):
-        slam = new_slam(GraphConfig(robust_kernel=kernel))  # type: ignore[arg-type]
+        slam = new_slam(GraphConfig(robust_kernel=kernel))
         pose = drive(slam, 20)
         d = Pose2(0.04, 0.0, 0.03)
         pose = pose @ d
@@ -538,6 +541,7 @@ def test_robust_kernel_limits_an_outlier() -> None:
         bad_range[0] += 0.5  # a 25-sigma outlier
         slam.update(Observations(obs.stamp_ns, bad_range, obs.bearing_rad, obs.cov, obs.ids))
         factor = slam.factor_graph().at(slam.factor_graph().size() - 1)
+        assert isinstance(factor, gtsam.NoiseModelFactor)
         results[kernel] = (slam.estimate().pose.distance_to(pose), factor.noiseModel())
     assert isinstance(results["huber"][1], gtsam.noiseModel.Robust)
     assert not isinstance(results["none"][1], gtsam.noiseModel.Robust)

@@ -82,7 +82,8 @@ def test_robot1_counts_and_spans_match_plain_numpy(robot1: Recording) -> None:
     assert len(vel) == len(odo)  # odometry starts after the first Vicon stamp: nothing dropped
     assert len(truth) == len(gt)
     assert sum(len(s.range_m) for s in lms) == int(landmark.sum())
-    assert all(len(set(s.ids.tolist())) == len(s.ids) for s in lms)  # a frame sees a landmark once
+    # a frame sees a landmark once
+    assert all(s.ids is not None and len(set(s.ids.tolist())) == len(s.ids) for s in lms)
 
     # spans: absolute int ns, rounded from the files' millisecond times
     lo, hi = robot1.metadata["truth_span_ns"]
@@ -669,8 +670,8 @@ def test_careful_association_rules() -> None:
         (Decision.MATCHED, 6),
         (Decision.REJECTED, None),
     ]
-    near = _two_tube_belief(2)
-    assert policy()._rigid_check(_tube_obs([b1, b2]), near, decided) == decided  # type: ignore[arg-type]
+    tubes = _two_tube_belief(2)
+    assert policy()._rigid_check(_tube_obs([b1, b2]), tubes, decided) == decided  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match="confirmations"):
         policy(confirmations=0)
     with pytest.raises(ConfigError, match="new_min_distance_m"):

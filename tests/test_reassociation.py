@@ -145,7 +145,7 @@ def test_the_smoother_takes_out_the_wrong_matches() -> None:
             GraphConfig(batch_reassociation_gate_d2=16.0, batch_recheck_matches=recheck),
             initial_pose=rec.initial_pose,
             initial_cov=np.eye(3) * 1e-8,
-            policy=policy,  # type: ignore[arg-type]
+            policy=policy,
         )
         return slam, policy
 
@@ -253,7 +253,7 @@ def test_known_association_and_the_default_keep_nothing_back() -> None:
             config,
             initial_pose=rec.initial_pose,
             initial_cov=np.eye(3) * 1e-8,
-            policy=policy,  # type: ignore[arg-type]
+            policy=policy,
         )
         run(rec, FrontEnd(rec, sensor="fake"), [slam], progress=False, batch=False)
         assert slam.batch().reassociated == ()

@@ -7,6 +7,7 @@ import dataclasses
 import itertools
 import math
 from pathlib import Path
+from typing import Any, TypedDict
 
 import numpy as np
 import pytest
@@ -52,7 +53,14 @@ from twinslam.sim.sensors import lidar_readings
 from twinslam.sim.world import WorldGeometry
 
 ROBOT = RobotDescription()
-NO_SENSORS = {
+
+
+class _Sensors(TypedDict):
+    lidar: LidarConfig
+    landmark_sensor: LandmarkSensorConfig
+
+
+NO_SENSORS: _Sensors = {
     "lidar": LidarConfig(enabled=False),
     "landmark_sensor": LandmarkSensorConfig(enabled=False),
 }
@@ -228,7 +236,7 @@ def test_ray_cast_against_the_walls() -> None:
     assert got == pytest.approx([1.5, 2.25, 2.5, 1.5 * math.sqrt(2.0)], abs=1e-12)
 
 
-def _static_scenario(**changes: object) -> Scenario:
+def _static_scenario(**changes: Any) -> Scenario:
     """A robot standing at the origin facing +x, a cylinder 1.5 m ahead, walls at +/-3 m."""
     base = Scenario(
         name="static",
