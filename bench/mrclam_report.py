@@ -6,41 +6,46 @@ Dataset", IJRR 30(8), 2011.
 Usage::
 
     python bench/mrclam_report.py [--data DIR] [--robots 1 2 3 4 5] [--fit-robot 3]
-                                  [--no-backends] [--slice START END]
+                                  [--params FILE] [--no-fit] [--no-backends]
+                                  [--runs ekf:known graph:jcbb ...]
 
 Sections printed:
 
 1. ``fit``: the dataset parameters re-derived from ONE robot (``--fit-robot``, default 3: the
-   robot with the most landmark measurements), printed next to the values shipped in
-   ``compare/datasets/mrclam.yaml`` so the file can be checked against the method it documents.
-2. ``data``: per robot, sample counts, spans, odometry gaps, dead-reckoning position RMSE against
-   Vicon at 10 Hz over the ground-truth span (velocity odometry from the first Vicon pose), and
+   robot with the most landmark measurements), printed next to the values the MR.CLAM source
+   recommends (``frontend/sources/mrclam.yaml``), so the file can be checked against the method
+   it documents.
+2. ``data``: per robot, sample counts, spans, odometry gaps, dead-reckoning ATE RMSE against
+   Vicon (velocity odometry from the first Vicon pose; evaluation below), and
    the residuals of the landmark measurements against ground truth (raw and after the camera
    model's range correction): median, MAD-based standard deviation, outlier fractions.
 3. ``backends``: per robot, one pass of the comparison layer per association -- exactly what
-   ``twinslam run --mrclam DIR --robot N --association A`` runs (``compare.runner``, the shipped
-   parameter file's models, gates and ``mrclam_backends`` options: the observability-constrained
-   EKF and the iSAM2 graph on the same front-end output) -- with known association (barcodes,
-   gated against misreads) and unknown association (``mahalanobis`` and ``jcbb`` wrapped in the
-   careful rules of ``TentativePolicy``; the barcodes only score the assignments).  Figures: ATE
-   RMSE at 10 Hz (no alignment; the graph after its final batch LM), landmark count, landmark
-   RMSE after a rigid 2-D fit (Umeyama, no scale; each true landmark paired with the estimated
-   landmark most of its observations went to), EKF median pose NEES on the 10 Hz grid, the share
-   of assignments to the landmark whose majority owner is the observation's true landmark
+   ``twinslam run --mrclam DIR --robot N --association A`` runs (``compare.runner``, with the
+   configuration the source recommends: its models, gates and back-end options, the
+   observability-constrained EKF and the iSAM2 graph on the same front-end output) -- with
+   known association (barcodes, gated against misreads) and unknown association
+   (``mahalanobis`` and ``jcbb`` wrapped in the careful rules of ``TentativePolicy``; the
+   barcodes only score the assignments).  Figures: ATE
+   RMSE (no alignment; the graph after its final batch LM), landmark count, landmark RMSE after
+   a rigid 2-D fit (Umeyama, no scale; each true landmark paired with the estimated landmark
+   most of its observations went to), EKF median pose NEES, the share of assignments to the
+   landmark whose majority owner is the observation's true landmark
    (``compare.metrics.association_scores``), and runtime as a multiple of real time over the
    truth span (the pass's front end -- odometry, observations -- plus that back end's
    predict/associate/update calls; the batch LM and metrics excluded).  Updates a back end
    refuses with a TwinslamError (state unchanged) are skipped and counted ("failed").
-   ``--params`` applies to the fit and data sections; the back ends use the shipped file, as the
-   CLI does.
+   ``--params FILE`` (a run configuration, node ``twinslam``, laid over the recommended one)
+   applies to every section.
 4. ``README tables``: the per-robot table and the summary in Markdown, ready to paste.
 
 Runtime: 7-10 minutes for all five robots, six passes each (one back end and one association
 per pass, each in a fresh process, as one ``twinslam run`` is), on two cores.
 
-Evaluation grid: every 100 ms over ``metadata["truth_span_ns"]``, skipping stamps that fall in a
-ground-truth gap longer than 0.5 s (robot 4 has two of ~2 s).  Ground truth and estimates are
-interpolated linearly there (heading through its unwrapped sequence).
+Evaluation: the CLI's, from :mod:`twinslam.compare.metrics` with the default ``metrics``
+options of the run configuration (:func:`~twinslam.compare.metrics.trajectory_errors`: every
+Vicon stamp paired with the nearest estimated pose within ``metrics.max_time_diff_s``, no
+interpolation; the median NEES of :func:`~twinslam.compare.metrics.consistency`), so that ATE
+and NEES are the figures ``metrics.json`` of the same ``twinslam run`` holds.
 """
 
 from __future__ import annotations
@@ -57,25 +62,29 @@ from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
-from evo.core import geometry
 from scipy.optimize import least_squares, minimize
 
-from twinslam.compare.config import RunConfig, SourceConfig, mrclam_backend_options
-from twinslam.compare.metrics import association_scores
+from twinslam.compare.config import MetricsConfig, RunConfig, config_from_mapping
+from twinslam.compare.metrics import (
+    Alignment,
+    TrajectoryErrors,
+    alignment_transform,
+    association_scores,
+    consistency,
+    nis_series,
+    trajectory_errors,
+)
 from twinslam.compare.runner import RunResult, load_recording, run_config
-from twinslam.frontend.association import AssociationConfig
+from twinslam.frontend.conditioning import ConditioningConfig, correct_ranges, prepare
+from twinslam.frontend.config import load_parameters, merge
 from twinslam.frontend.noise import RangeBearingNoise, VelocityNoise
 from twinslam.frontend.odometry import VelocityOdometry
 from twinslam.frontend.se2 import wrap_angles
 from twinslam.frontend.sources.mrclam import (
-    CameraModel,
-    MrclamParams,
-    correct_ranges,
-    load_mrclam_params,
     mrclam_robots,
-    prepare,
     read_mrclam,
 )
 from twinslam.frontend.types import (
@@ -84,20 +93,22 @@ from twinslam.frontend.types import (
     IntArray,
     LandmarkSample,
     Recording,
+    TrajectoryPoint,
     TruthSample,
     VelocitySample,
 )
 
 DEFAULT_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "mrclam"
 DEFAULT_DATA = DEFAULT_DATA / "MRCLAM_Dataset6"
-GRID_NS = 100_000_000  # 10 Hz
 TRUTH_GAP_NS = 500_000_000
+#: How the data section measures dead reckoning: the run configuration's default judge.
+METRICS = MetricsConfig()
 
 log = logging.getLogger("mrclam_report")
 
 
 # --------------------------------------------------------------------------------------------
-# ground truth and evaluation grid
+# ground truth
 # --------------------------------------------------------------------------------------------
 
 
@@ -119,16 +130,6 @@ class Truth:
     def at(self, stamps_ns: IntArray) -> FloatArray:
         return interpolate(self.stamps_ns, self.xyt, stamps_ns)
 
-    def grid(self, start_ns: int | None = None, end_ns: int | None = None) -> IntArray:
-        """10 Hz stamps inside the truth span (and ``[start, end]``), outside truth gaps."""
-        lo = int(self.stamps_ns[0]) if start_ns is None else max(start_ns, int(self.stamps_ns[0]))
-        hi = int(self.stamps_ns[-1]) if end_ns is None else min(end_ns, int(self.stamps_ns[-1]))
-        grid = np.arange(lo, hi + 1, GRID_NS, dtype=np.int64)
-        after = np.clip(np.searchsorted(self.stamps_ns, grid, side="left"), 1, len(self) - 1)
-        gap = self.stamps_ns[after] - self.stamps_ns[after - 1]
-        out: IntArray = grid[gap <= TRUTH_GAP_NS]
-        return out
-
     def __len__(self) -> int:
         return len(self.stamps_ns)
 
@@ -143,28 +144,39 @@ def interpolate(stamps_ns: IntArray, xyt: FloatArray, at_ns: IntArray) -> FloatA
     )
 
 
-def position_rmse(truth: Truth, stamps_ns: IntArray, xyt: FloatArray, grid: IntArray) -> float:
-    est = interpolate(stamps_ns, xyt, grid)
-    ref = truth.at(grid)
-    return float(np.sqrt(np.mean(np.sum((est[:, :2] - ref[:, :2]) ** 2, axis=1))))
-
-
 # --------------------------------------------------------------------------------------------
 # dead reckoning and measurement residuals
 # --------------------------------------------------------------------------------------------
 
 
-def dead_reckoning(recording: Recording, noise: VelocityNoise) -> tuple[IntArray, FloatArray]:
-    """Velocity odometry from the first Vicon pose: stamps and ``(x, y, theta)`` per step."""
+def dead_reckoning(recording: Recording, noise: VelocityNoise) -> list[TrajectoryPoint]:
+    """Velocity odometry from the first Vicon pose, one point per step (its covariance is not
+    accumulated here: NaN, so that no NEES is taken of it)."""
     odom = VelocityOdometry(noise, recording.initial_pose)
-    stamps = [recording.start_ns]
-    poses = [recording.initial_pose.as_array()]
+    unknown = np.full((3, 3), math.nan)
+    points = [TrajectoryPoint(recording.start_ns, recording.initial_pose, unknown)]
     for sample in recording.of_type(VelocitySample):
         step = odom.step(sample)
         if step is not None:
-            stamps.append(step.stamp_ns)
-            poses.append(step.odom_pose.as_array())
-    return np.array(stamps, dtype=np.int64), np.array(poses)
+            points.append(TrajectoryPoint(step.stamp_ns, step.odom_pose, unknown))
+    return points
+
+
+def errors_of(
+    truth: Sequence[TruthSample], points: Sequence[TrajectoryPoint], metrics: MetricsConfig
+) -> TrajectoryErrors | None:
+    """The trajectory errors ``twinslam run`` reports for ``points`` under ``metrics``."""
+    return trajectory_errors(
+        truth,
+        points,
+        alignment=Alignment(metrics.alignment),
+        max_time_diff_s=metrics.max_time_diff_s,
+    )
+
+
+def ate_of(errors: TrajectoryErrors | None) -> float:
+    """ATE RMSE [m] (NaN when no pose could be associated with ground truth)."""
+    return math.nan if errors is None or errors.ate_rmse_m is None else errors.ate_rmse_m
 
 
 @dataclass(frozen=True)
@@ -228,7 +240,7 @@ def mad_std(x: FloatArray) -> float:
 MISREAD_BEARING_RAD = 0.1
 
 
-def fit_camera(res: Residuals) -> CameraModel:
+def fit_camera(res: Residuals) -> ConditioningConfig:
     """Range bias ``r_meas - r_true = r_meas (k0 + k2 b^2)``, robust (soft-L1) least squares."""
     ok = np.abs(res.bearing_error_rad) < MISREAD_BEARING_RAD
     r, b, e = res.range_m[ok], res.bearing_rad[ok], res.range_error_m[ok]
@@ -238,7 +250,7 @@ def fit_camera(res: Residuals) -> CameraModel:
         return out
 
     sol = least_squares(f, np.zeros(2), loss="soft_l1", f_scale=0.05)
-    return CameraModel(
+    return ConditioningConfig(
         range_scale_bias=float(sol.x[0]),
         range_scale_bias_per_rad2=float(sol.x[1]),
         max_abs_bearing_rad=1.0,
@@ -257,12 +269,12 @@ def _lag1_correlation(z: FloatArray, ids: IntArray, stamps_ns: IntArray) -> floa
 
 
 def fit_measurement_noise(
-    res: Residuals, camera: CameraModel
+    res: Residuals, camera: ConditioningConfig
 ) -> tuple[RangeBearingNoise, tuple[float, float]]:
     """Range-bearing noise from the corrected residuals, inflated for their correlation in time,
     and the (range, bearing) variance fractions ``(1 - rho) / (1 + rho)`` that undo the
     inflation (one measurement's own spread, what the association tests that ask which
-    landmark a measurement came from take: ``*_variance_scale`` in the parameter file).
+    landmark a measurement came from take: ``noise.landmark.single_*_variance_fraction``).
 
     1. Shape: ``sigma_r = c0 + c1 r`` through the MAD spreads of 1 m range bins (weighted
        least squares); bearing: the MAD spread.
@@ -306,7 +318,7 @@ def fit_measurement_noise(
     return noise, (fractions[0], fractions[1])
 
 
-def fit_frame_noise(res: Residuals, camera: CameraModel) -> tuple[float, float]:
+def fit_frame_noise(res: Residuals, camera: ConditioningConfig) -> tuple[float, float]:
     """Per-frame noise ``(range_std_per_m, bearing_std_rad)`` for telling two landmarks of one
     camera frame apart (``careful.frame_*``).
 
@@ -461,23 +473,34 @@ def rigid_fit_rmse(est: FloatArray, ref: FloatArray) -> float:
     """RMSE of ``est`` points after the least-squares rigid 2-D fit onto ``ref`` (Umeyama)."""
     if len(est) < 2:
         return math.nan
-    r, t, _ = geometry.umeyama_alignment(est.T, ref.T, with_scale=False)
+    r, t = alignment_transform(ref, est, Alignment.SE2)
     moved = (r @ est.T).T + t
     return float(np.sqrt(np.mean(np.sum((moved - ref) ** 2, axis=1))))
 
 
-def pass_config(data: Path, robot: int, association: str, kind: str) -> RunConfig:
+def run_configuration(
+    data: Path, robot: int, params: Path | None = None, **options: Any
+) -> RunConfig:
+    """The configuration ``twinslam run --mrclam DATA --robot N [--config PARAMS]`` builds: the
+    source's recommended overlay, then ``params`` (a run-configuration file), then ``options``."""
+    values: dict[str, Any] = dict(load_parameters(params, "twinslam")) if params else {}
+    values = merge(values, {"source": {"mrclam": str(data), "robot": robot}, **options})
+    return config_from_mapping(values, str(params or "recommended"))
+
+
+def pass_config(
+    data: Path, robot: int, association: str, kind: str, params: Path | None = None
+) -> RunConfig:
     """The run configuration of ``twinslam run --mrclam DATA --robot N --association A`` with
     the back end ``kind`` alone (the graph with its batch solution), so that its runtime is its
-    own: the back-end options of the shipped parameter file."""
-    return dataclasses.replace(
-        RunConfig(),
-        source=SourceConfig(mrclam=str(data), robot=robot),
-        sensor="fake",
-        association=dataclasses.replace(AssociationConfig(), policy=association),
-        backends=(kind,),  # type: ignore[arg-type]
+    own."""
+    return run_configuration(
+        data,
+        robot,
+        params,
+        association={"policy": association},
+        backends=[kind],
         batch=kind == "graph",
-        **mrclam_backend_options(),
     )
 
 
@@ -486,31 +509,24 @@ def backend_result(
     association: str,
     result: RunResult,
     recording: Recording,
-    truth: Truth,
+    metrics: MetricsConfig,
 ) -> BackendResult:
-    """The figures of one back end of a pass (the graph's trajectory and map: its batch LM)."""
+    """The figures of one back end of a pass (the graph's trajectory and map: its batch LM),
+    ATE and NEES as ``metrics.json`` of the same run holds them (``metrics``: the pass's
+    ``RunConfig.metrics``)."""
     run_ = result.estimators[kind]
     if run_.error is not None:
         raise RuntimeError(f"{kind} failed on {recording.name}: {run_.error}")
     smoothed = result.estimators.get("graph_batch") if kind == "graph" else None
-    traj = (smoothed or run_).trajectory
     est = (smoothed or run_).final
     assert est is not None
     lo, hi = recording.metadata["truth_span_ns"]
-    stamps = np.array([p.stamp_ns for p in traj], dtype=np.int64)
-    xyt = np.array([p.pose.as_array() for p in traj])
-    xyt[:, 2] = np.unwrap(xyt[:, 2])
-    grid = truth.grid(lo, hi)
-    ate = position_rmse(truth, stamps, xyt, grid)
+    errors = errors_of(result.truth, (smoothed or run_).trajectory, metrics)
 
     nees = math.nan
-    if kind == "ekf":
-        pick = np.clip(np.searchsorted(stamps, grid, side="right") - 1, 0, len(stamps) - 1)
-        ref = truth.at(stamps[pick])
-        err = xyt[pick] - ref
-        err[:, 2] = wrap_angles(err[:, 2])
-        covs = np.array([traj[i].cov for i in pick])
-        nees = float(np.median(np.einsum("ni,nij,nj->n", err, np.linalg.inv(covs), err)))
+    if kind == "ekf" and errors is not None:
+        median = consistency(errors.nees, nis_series(run_.reports)).nees_median
+        nees = math.nan if median is None else median
 
     # the graph's as its batch smoother used them (with the rejected observations it placed)
     pairs_ = (smoothed or run_).associations
@@ -539,7 +555,7 @@ def backend_result(
     return BackendResult(
         backend=kind,
         association=association,
-        ate_m=ate,
+        ate_m=ate_of(errors),
         landmarks=len(est.landmark_ids),
         landmark_rmse_m=rigid_fit_rmse(est_pts, ref_pts),
         median_nees=nees,
@@ -567,42 +583,42 @@ def print_table(headers: Sequence[str], rows: Sequence[Sequence[str]]) -> None:
         print("  ".join(c.rjust(w) for c, w in zip(r, widths, strict=True)))
 
 
-def section_fit(data: Path, robot: int, params: MrclamParams) -> None:
+def section_fit(data: Path, robot: int, params: RunConfig) -> None:
     print(f"== fit: dataset parameters re-derived from robot {robot} only")
     rec = read_mrclam(data, robot)
     truth = Truth.of(rec)
     latency = fit_latency(rec, truth)
-    shipped = params.odometry_latency_s
+    shipped = params.conditioning.odometry_latency_s
     print(f"odometry latency      fitted {latency:.2f} s, shipped {shipped:.2f} s")
     res = residuals(rec, truth)
     camera = fit_camera(res)
     meas, fractions = fit_measurement_noise(res, camera)
     print(f"camera range bias     fitted {camera}")
-    print(f"                      shipped {params.camera}")
+    print(f"                      shipped {params.conditioning}")
     print(f"measurement noise     fitted {meas}")
-    print(f"                      shipped {params.measurement}")
-    ekf, graph = (mrclam_backend_options()[k] for k in ("ekf", "graph"))
+    landmark = params.noise.landmark
+    assert landmark is not None
+    print(f"                      shipped {landmark}")
     print(
         f"one measurement's variance, fraction of the above: fitted range {fractions[0]:.3f}, "
-        f"bearing {fractions[1]:.3f}; shipped EKF mixture weights "
-        f"{ekf.ambiguous_range_variance_scale:.2f}, {ekf.ambiguous_bearing_variance_scale:.2f}, "
-        f"graph batch test {graph.batch_reassociation_range_variance_scale:.2f}, "
-        f"{graph.batch_reassociation_bearing_variance_scale:.2f}"
+        f"bearing {fractions[1]:.3f}; shipped {landmark.single_range_variance_fraction:.2f}, "
+        f"{landmark.single_bearing_variance_fraction:.2f}"
     )
-    fr, fb = fit_frame_noise(res, params.camera)
+    fr, fb = fit_frame_noise(res, params.conditioning)
+    careful = params.association.careful
     print(f"per-frame noise       fitted range {fr:.4f} per m, bearing {fb:.4f} rad")
     print(
-        f"                      shipped range {params.careful.frame_range_std_per_m:.4f} per m, "
-        f"bearing {params.careful.frame_bearing_std_rad:.4f} rad"
+        f"                      shipped range {careful.frame_range_std_per_m:.4f} per m, "
+        f"bearing {careful.frame_bearing_std_rad:.4f} rad"
     )
-    shifted = prepare(rec, dataclasses.replace(params, odometry_latency_s=latency))
+    shifted = prepare(rec, dataclasses.replace(params.conditioning, odometry_latency_s=latency))
     for window in (1.0, 10.0):
         vel = fit_velocity_noise(shifted, truth, window)
         print(f"velocity noise {window:.1f} s  fitted {vel}")
-    print(f"                      shipped {params.motion}")
+    print(f"                      shipped {params.noise.velocity}")
 
 
-def section_data(data: Path, robots: Sequence[int], params: MrclamParams) -> None:
+def section_data(data: Path, robots: Sequence[int], params: RunConfig) -> None:
     print("== data: Dataset 6 per robot (times relative to the first Vicon stamp)")
     rows, rrows = [], []
     for n in robots:
@@ -612,9 +628,9 @@ def section_data(data: Path, robots: Sequence[int], params: MrclamParams) -> Non
         c = rec.metadata["counts"]
         lo, hi = rec.metadata["truth_span_ns"]
         truth = Truth.of(rec)
-        grid = truth.grid()
-        st, xyt = dead_reckoning(rec, params.motion)
-        dr = position_rmse(truth, st, xyt, grid)
+        assert params.noise.velocity is not None
+        dead = dead_reckoning(rec, params.noise.velocity)
+        dr = ate_of(errors_of(rec.of_type(TruthSample), dead, METRICS))
         vel = rec.of_type(VelocitySample)
         path_m = float(np.sum(np.hypot(*np.diff(truth.xyt[:, :2], axis=0).T)))
         rows.append(
@@ -637,7 +653,7 @@ def section_data(data: Path, robots: Sequence[int], params: MrclamParams) -> Non
         )
         res = residuals(rec, truth)
         er, eb = res.range_error_m, res.bearing_error_rad
-        ec = correct_ranges(res.range_m, res.bearing_rad, params.camera) - res.true_range_m
+        ec = correct_ranges(res.range_m, res.bearing_rad, params.conditioning) - res.true_range_m
         rrows.append(
             [
                 str(n),
@@ -720,17 +736,25 @@ def markdown_tables(results: Sequence[tuple[int, BackendResult]]) -> str:
     return "\n".join(lines)
 
 
-def one_pass(data: Path, robot: int, kind: str, association: str) -> BackendResult:
+def one_pass(
+    data: Path, robot: int, kind: str, association: str, params: Path | None = None
+) -> BackendResult:
     """One pass of the comparison layer and its figures (run in a fresh process)."""
-    config = pass_config(data, robot, association, kind)
+    config = pass_config(data, robot, association, kind, params)
     rec = load_recording(config)
     result = run_config(config, recording=rec, progress=False)
-    return backend_result(kind, association, result, rec, Truth.of(rec))
+    return backend_result(kind, association, result, rec, config.metrics)
 
 
-def section_backends(data: Path, robots: Sequence[int], runs: Sequence[tuple[str, str]]) -> None:
-    print("== back ends: ATE RMSE at 10 Hz over the truth span, no alignment; landmark RMSE")
-    print("   after a rigid 2-D fit; 'right' = associations to the true landmark (majority owner)")
+def section_backends(
+    data: Path,
+    robots: Sequence[int],
+    runs: Sequence[tuple[str, str]],
+    params: Path | None = None,
+) -> None:
+    print("== back ends: ATE RMSE at the Vicon stamps, no alignment, and median NEES (as in")
+    print("   metrics.json); landmark RMSE after a rigid 2-D fit; 'right' = associations to the")
+    print("   true landmark (majority owner)")
     results: list[tuple[int, BackendResult]] = []
     # one fresh process per pass, as a user's `twinslam run` is: in one long process the passes
     # before slowed later ones (robot 5's EKF + jcbb ran at 285x after 29 other passes, 376x
@@ -739,7 +763,7 @@ def section_backends(data: Path, robots: Sequence[int], runs: Sequence[tuple[str
     with ProcessPoolExecutor(max_workers=1, mp_context=spawn, max_tasks_per_child=1) as pool:
         for n in robots:
             for kind, association in runs:
-                res = pool.submit(one_pass, data, n, kind, association).result()
+                res = pool.submit(one_pass, data, n, kind, association, params).result()
                 results.append((n, res))
                 print(
                     f"   robot {n} {kind:5s} {association:11s} ATE {res.ate_m:.3f} m  "
@@ -795,7 +819,8 @@ def section_backends(data: Path, robots: Sequence[int], runs: Sequence[tuple[str
     )
     print()
     print("== README tables (Markdown)")
-    print(f"back-end options: {mrclam_backend_options()}")
+    shipped = run_configuration(DEFAULT_DATA, 1)
+    print(f"back-end options: ekf {shipped.ekf}, graph {shipped.graph}, {shipped.keyframes}")
     print()
     print(markdown_tables(results))
 
@@ -815,8 +840,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not args.data.is_dir():
         print(f"no dataset at {args.data}", file=sys.stderr)
         return 2
-    params = load_mrclam_params(args.params)
     robots = args.robots or mrclam_robots(args.data)
+    params = run_configuration(args.data, robots[0], args.params)
     if not args.no_fit:
         section_fit(args.data, args.fit_robot, params)
         print()
@@ -824,7 +849,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not args.no_backends:
         print()
         runs = RUNS if args.runs is None else [tuple(r.split(":")) for r in args.runs]
-        section_backends(args.data, robots, runs)  # type: ignore[arg-type]
+        section_backends(args.data, robots, runs, args.params)
     return 0
 
 

@@ -9,11 +9,12 @@ import collections
 import dataclasses
 import hashlib
 import math
+from typing import Any
 
 import numpy as np
 import pytest
-from beliefs import belief_from_state
 
+from tests.beliefs import belief_from_state
 from twinslam.frontend.association import (
     AssociationConfig,
     AssociationPolicy,
@@ -33,7 +34,7 @@ from twinslam.frontend.sources.mrclam import MrclamSource
 from twinslam.frontend.types import FloatArray, Observations
 
 #: per-frame noise of the careful rules in the tests that build them by hand
-FRAME = {"frame_range_std_per_m": 0.010, "frame_bearing_std_rad": 0.0097}
+FRAME: dict[str, Any] = {"frame_range_std_per_m": 0.010, "frame_bearing_std_rad": 0.0097}
 
 
 def clustered_world() -> FloatArray:
@@ -121,7 +122,7 @@ SHIPPED_DECISIONS = {
 
 
 @pytest.mark.parametrize("policy", ["known", "nearest", "mahalanobis", "jcbb"])
-def test_make_policy_decides_as_the_mrclam_policy_of_the_shipped_parameters(policy: str) -> None:
+def test_make_policy_decides_as_the_mrclam_sources_own_builder_did(policy: str) -> None:
     config = shipped_config(policy)
     assert config.careful.enabled
     ours = decide_along_a_circle(make_policy(config), ids=policy == "known")

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -43,7 +44,7 @@ def test_careful_association_rules() -> None:
     )
     from twinslam.frontend.types import Decision
 
-    def config(**careful: float) -> AssociationConfig:
+    def config(**careful: Any) -> AssociationConfig:
         frame = CarefulConfig(frame_range_std_per_m=0.010, frame_bearing_std_rad=0.0097)
         rules = dataclasses.replace(frame, **careful)
         return AssociationConfig(match_gate_d2=16.0, new_gate_d2=25.0, careful=rules)
@@ -135,8 +136,8 @@ def test_careful_association_rules() -> None:
         (Decision.MATCHED, 6),
         (Decision.REJECTED, None),
     ]
-    near = _two_tube_belief(2)
-    assert policy()._rigid_check(_tube_obs([b1, b2]), near, decided) == decided  # type: ignore[arg-type]
+    close = _two_tube_belief(2)
+    assert policy()._rigid_check(_tube_obs([b1, b2]), close, decided) == decided  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match="confirmations"):
         policy(confirmations=0)
     with pytest.raises(ConfigError, match="new_min_distance_m"):

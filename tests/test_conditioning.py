@@ -13,13 +13,14 @@ from twinslam.frontend.types import (
     LandmarkSample,
     Recording,
     RobotDescription,
+    Sample,
     TruthSample,
     VelocitySample,
 )
 
 
 def _recording() -> Recording:
-    samples = []
+    samples: list[Sample] = []
     for k in range(10):
         t = k * 100_000_000
         samples.append(VelocitySample(t, 0.2, 0.1))

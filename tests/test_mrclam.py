@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from metrics_json import without_runtimes
 
+from tests.metrics_json import without_runtimes
 from twinslam.compare.config import (
     RunConfig,
     SourceConfig,
@@ -82,7 +82,8 @@ def test_robot1_counts_and_spans_match_plain_numpy(robot1: Recording) -> None:
     assert len(vel) == len(odo)  # odometry starts after the first Vicon stamp: nothing dropped
     assert len(truth) == len(gt)
     assert sum(len(s.range_m) for s in lms) == int(landmark.sum())
-    assert all(len(set(s.ids.tolist())) == len(s.ids) for s in lms)  # a frame sees a landmark once
+    assert all(s.ids is not None for s in lms)
+    assert all(len(set(s.ids.tolist())) == len(s.ids) for s in lms if s.ids is not None)
 
     # spans: absolute int ns, rounded from the files' millisecond times
     lo, hi = robot1.metadata["truth_span_ns"]

@@ -246,7 +246,7 @@ def accuracy(world: str, seed: int) -> dict[str, tuple[float, float]]:
     pick: dict[str, tuple[Pose2, Callable[[], list[TrajectoryPoint]]]] = {
         "ekf": (ekf.estimate().pose, ekf.trajectory),
         "graph": (graph.estimate().pose, graph.trajectory),
-        "graph_batch": (batch.estimate.pose, lambda: batch.trajectory),
+        "graph_batch": (batch.estimate.pose, lambda: list(batch.trajectory)),
     }
     return {
         name: (pose.distance_to(end), trajectory_rmse(recording, traj()))

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from metrics_json import without_runtimes
 
+from tests.metrics_json import without_runtimes
 from twinslam.compare.config import SourceConfig
 from twinslam.compare.runner import run
 from twinslam.compare.sources import SOURCES
@@ -61,7 +61,7 @@ def test_source_options_are_checked_by_kind(values: dict[str, object], message: 
 
 def test_duration_applies_to_every_source() -> None:
     for values in ({"world": "basic"}, {"bag": "x.mcap"}, {"mrclam": "d", "robot": 1}):
-        assert SourceConfig(**values, duration_s=5.0).duration_s == 5.0  # type: ignore[arg-type]
+        assert SourceConfig(**values, duration_s=5.0).duration_s == 5.0
 
 
 class _Counting(OdometryOnly):
