@@ -6,6 +6,7 @@ acceptance runs on the simulator (fake sensor with known ids, lidar with unknown
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
@@ -644,10 +645,6 @@ def test_config_rejects_bad_ambiguous_update_values() -> None:
     for extent in (0.0, math.nan):
         with pytest.raises(ConfigError, match="ambiguous_max_extent_m"):
             EkfConfig(ambiguous_max_extent_m=extent)
-    with pytest.raises(ConfigError, match="ambiguous_range_variance_scale"):
-        EkfConfig(ambiguous_range_variance_scale=0.0)
-    with pytest.raises(ConfigError, match="ambiguous_bearing_variance_scale"):
-        EkfConfig(ambiguous_bearing_variance_scale=math.inf)
 
 
 # --------------------------------------------------------------------------------------------
@@ -695,20 +692,17 @@ def test_mixture_update_is_the_moment_matched_sum_of_the_candidates_updates(
     """An observation the policy rejected between two landmarks 0.2 m apart: the filter's
     state and covariance are the likelihood-weighted collapse of the two updates it would have
     made with either landmark, computed here from two copies given the match explicitly.  The
-    weights' likelihoods take the measurement's variances scaled by
-    ``ambiguous_*_variance_scale``; the updates keep the observation's covariance."""
-    config = EkfConfig(
-        ambiguous="mixture",
-        ambiguous_range_variance_scale=scale[0],
-        ambiguous_bearing_variance_scale=scale[1],
-    )
+    weights' likelihoods take one measurement's spread (``Observations.single_cov``, here the
+    variances scaled by ``scale``); the updates keep the observation's covariance."""
+    config = EkfConfig(ambiguous="mixture")
     r_cov = _BETWEEN.cov[0]
     r_weights = np.sqrt(np.outer(scale, scale)) * r_cov
+    between = dataclasses.replace(_BETWEEN, single_cov=r_weights[None])
     ekf = _pair_filter(config, "scripted", [Association(0, Decision.REJECTED, None)])
     means, covs, loglik = [], [], []
     for landmark in (1, 2):
         twin = copy.deepcopy(ekf)
-        (out,) = twin.update(_BETWEEN, [Association(0, Decision.MATCHED, landmark)]).outcomes
+        (out,) = twin.update(between, [Association(0, Decision.MATCHED, landmark)]).outcomes
         assert out.mahalanobis_sq is not None
         assert out.innovation_cov is not None
         assert out.mahalanobis_sq < 16.0
@@ -727,9 +721,11 @@ def test_mixture_update_is_the_moment_matched_sum_of_the_candidates_updates(
     dev = diff - w @ diff
     cov = sum(wk * (ck + np.outer(dk, dk)) for wk, ck, dk in zip(w, covs, dev, strict=True))
 
-    report = ekf.update(_BETWEEN)
+    assert ekf.diagnostics() == {"mixture_updates": 0}
+    report = ekf.update(between)
     assert [o.decision for o in report.outcomes] == [Decision.REJECTED]
     assert ekf.mixture_updates == 1
+    assert ekf.diagnostics() == {"mixture_updates": 1}
     np.testing.assert_allclose(ekf.state, mean, atol=1e-12)
     np.testing.assert_allclose(ekf.covariance, cov, atol=1e-14)
     np.linalg.cholesky(ekf.covariance)
@@ -753,6 +749,8 @@ def test_mixture_update_is_not_made_outside_its_conditions(
     ekf.update(_BETWEEN)
     after = _snapshot(ekf)
     assert ekf.mixture_updates == 0, case
+    if config.ambiguous == "reject" or policy_name == "known":  # the mixture update is off
+        assert ekf.diagnostics() == {}, case
     assert np.array_equal(before[0], after[0]), case
     assert np.array_equal(before[1], after[1]), case
 
@@ -818,7 +816,7 @@ _BAD_OBSERVATIONS = {
             np.stack([_R, _R]),
             np.array([4, 77]),
         ),
-        "range_m=-0.5",
+        "range_m of observation 1 is -0.5",
     ),
     "indefinite covariance": (
         Observations(
@@ -828,7 +826,7 @@ _BAD_OBSERVATIONS = {
             np.stack([_R, np.array([[0.01, 0.02], [0.02, 0.01]])]),
             np.array([4, 7]),
         ),
-        r"cov\[1\] is not symmetric positive definite",
+        "observation 1: covariance is not positive definite",
     ),
     "asymmetric covariance": (
         Observations(
@@ -838,7 +836,7 @@ _BAD_OBSERVATIONS = {
             np.array([[[0.01, 0.001], [0.0, 0.01]]]),
             np.array([4]),
         ),
-        r"cov\[0\] is not symmetric positive definite",
+        "observation 0: covariance is not symmetric",
     ),
     "nan covariance": (
         Observations(
@@ -848,7 +846,7 @@ _BAD_OBSERVATIONS = {
             np.array([[[0.01, 0.0], [0.0, np.nan]]]),
             np.array([4]),
         ),
-        r"cov\[0\] is not finite",
+        "observation 0: covariance is not finite",
     ),
     "wrong covariance shape": (
         Observations(10**9, np.array([1.0, 2.0]), np.array([0.1, 0.2]), _R[None], np.array([4, 7])),

@@ -1,0 +1,116 @@
+"""Options of the EKF back end (:class:`twinslam.ekf.slam.EkfSlam`)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+from twinslam.ekf.linearisation import JacobianChoice
+from twinslam.frontend.checks import require_nonnegative, require_positive
+from twinslam.frontend.errors import ConfigError
+
+_JACOBIANS = ("current", "first_estimates", "observability_constrained")
+
+
+@dataclass(frozen=True)
+class EkfConfig:
+    """Options of :class:`~twinslam.ekf.slam.EkfSlam`.
+
+    - ``landmark_init``: how a new landmark enters the state.  ``"inverse"`` (default): the
+      state augmentation by the inverse measurement model, with its proper covariance
+      ``G_r P_rr G_r^T + G_z R G_z^T`` and cross terms ``G_r P_r,:`` (Durrant-Whyte & Bailey,
+      "Simultaneous localization and mapping: part I", IEEE RAM 13(2), 2006).
+      ``"placeholder"``: at the inverse-model mean with an uncorrelated
+      ``placeholder_variance_m2 * I`` covariance, then the observation as an ordinary update
+      (Thrun, Burgard & Fox, *Probabilistic Robotics*, 2005, tables 10.1-10.2, with a large
+      finite variance for their infinite one; it loses about 9 of the 16 digits in that
+      update).  Use it only to compare with implementations of that form.
+    - ``placeholder_variance_m2``: the variance used by ``"placeholder"`` [m^2].
+    - ``initial_capacity``: landmarks the state buffers hold before they first grow.
+    - ``growth_factor``: capacity multiplier when the buffers are full (> 1).
+    - ``iterations``: ``1`` (default) is the ordinary EKF: one observation at a time, each
+      linearised once.  ``N > 1`` is the iterated EKF: the matched observations of a batch
+      are stacked into one update and relinearised up to ``N`` times
+      (:mod:`twinslam.ekf.iterated`).  Use it when updates correct large errors (loops closed
+      after long stretches without landmarks), where one linearisation at the prior misplaces
+      the mean and shrinks the covariance too much.
+    - ``iteration_tol``: the iterated update stops when no state entry moved more than this
+      (metres or radians) in an iteration.
+    - ``jacobians``: where the Jacobians are evaluated (:mod:`twinslam.ekf.linearisation`).
+      ``"current"`` (default): at the latest estimate, the textbook EKF.
+      ``"first_estimates"``: the FEJ-EKF (Huang, Mourikis & Roumeliotis, ICRA 2008 / ISER
+      2008), which keeps the three unobservable directions of planar SLAM (a translation and a
+      rotation of everything) unobservable in the linearised system, so that the heading
+      variance does not shrink below what the data support.  ``"observability_constrained"``:
+      the OC-EKF (Huang, Mourikis & Roumeliotis, IJRR 29(5), 2010), the same guarantee with
+      Jacobians as close to the current estimate as it allows; prefer it to FEJ where first
+      estimates can be poor (landmarks first seen from an uncertain pose).  Both linearise
+      once: not with ``iterations > 1``.
+    - ``ambiguous``: what the filter does with an observation its own (unknown-association)
+      policy rejected because it could not tell neighbouring landmarks apart.  ``"reject"``
+      (default): nothing, as the policy said.  ``"mixture"``: the Gaussian-sum update over
+      the candidate landmarks, collapsed into one Gaussian (:mod:`twinslam.ekf.mixture`); use
+      it where landmarks stand in clusters closer than the pose uncertainty, so that the
+      policy holds back many observations.  Never with known association (a rejected
+      observation is then a misread id) and not with ``iterations > 1`` (one linearisation per
+      candidate).  The update report keeps the policy's ``REJECTED``;
+      :meth:`EkfSlam.diagnostics` counts the mixture updates.  Its weights take one
+      measurement's spread, :meth:`Observations.one_measurement_cov`.
+    - ``ambiguous_gate_d2``: a landmark is a candidate when its ``d2`` is below this.
+    - ``ambiguous_radius_m``: every candidate lies within this distance of the likeliest one.
+    - ``ambiguous_max_extent_m``: the gate of the likeliest candidate reaches no farther than
+      this (``.inf``: no bound); set it below the distance between landmark clusters.
+    """
+
+    landmark_init: Literal["inverse", "placeholder"] = "inverse"
+    placeholder_variance_m2: float = 1e9
+    initial_capacity: int = 32
+    growth_factor: float = 2.0
+    iterations: int = 1
+    iteration_tol: float = 1e-6
+    jacobians: JacobianChoice = "current"
+    ambiguous: Literal["reject", "mixture"] = "reject"
+    ambiguous_gate_d2: float = 16.0
+    ambiguous_radius_m: float = 0.5
+    ambiguous_max_extent_m: float = math.inf
+
+    def __post_init__(self) -> None:
+        if self.landmark_init not in ("inverse", "placeholder"):
+            raise ConfigError(
+                f"ekf.landmark_init must be 'inverse' or 'placeholder', got {self.landmark_init!r}"
+            )
+        require_positive(
+            "ekf",
+            placeholder_variance_m2=self.placeholder_variance_m2,
+            iteration_tol=self.iteration_tol,
+            ambiguous_gate_d2=self.ambiguous_gate_d2,
+        )
+        require_positive("ekf", allow_inf=True, ambiguous_max_extent_m=self.ambiguous_max_extent_m)
+        require_nonnegative("ekf", ambiguous_radius_m=self.ambiguous_radius_m)
+        for name in ("initial_capacity", "iterations"):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
+                raise ConfigError(f"ekf.{name} must be an integer >= 1, got {value!r}")
+        require_positive("ekf", growth_factor=self.growth_factor)
+        if self.growth_factor <= 1.0:
+            raise ConfigError(f"ekf.growth_factor must be > 1, got {self.growth_factor!r}")
+        if self.jacobians not in _JACOBIANS:
+            raise ConfigError(
+                "ekf.jacobians must be 'current', 'first_estimates' or "
+                f"'observability_constrained', got {self.jacobians!r}"
+            )
+        if self.jacobians != "current" and self.iterations > 1:
+            raise ConfigError(
+                f"ekf.jacobians = {self.jacobians!r} linearises once per update; it cannot be "
+                f"combined with ekf.iterations = {self.iterations} (use 1)"
+            )
+        if self.ambiguous not in ("reject", "mixture"):
+            raise ConfigError(
+                f"ekf.ambiguous must be 'reject' or 'mixture', got {self.ambiguous!r}"
+            )
+        if self.ambiguous == "mixture" and self.iterations > 1:
+            raise ConfigError(
+                "ekf.ambiguous = 'mixture' updates once per candidate landmark; it cannot be "
+                f"combined with ekf.iterations = {self.iterations} (use 1)"
+            )

@@ -1,0 +1,243 @@
+"""The EKF's Gaussian ``N(mu, Sigma)`` over ``[x, y, theta, m1_x, m1_y, ...]``, in growable buffers.
+
+Storage: the mean and the covariance live in preallocated buffers sized for ``capacity``
+landmarks; when a landmark is appended to a full buffer the capacity grows geometrically (by
+``growth_factor``), so adding a landmark copies nothing in the common case and the occasional
+reallocation costs amortised O(n) per landmark.  The covariance is kept in the **lower
+triangle** of its square buffer (entries ``(i, j)`` with ``i >= j``); the upper triangle is not
+maintained and nothing reads it.  Every accessor below mirrors where it returns a full row,
+column or block, so the filter never indexes the buffer itself.
+
+Why a triangle: the covariance update of a range-bearing observation is a rank-2 downdate
+``Sigma <- Sigma - W W^T`` (see :meth:`StateGaussian.downdate`), which on the lower triangle is
+one in-place BLAS pass over half the matrix (:func:`twinslam.ekf._blas.downdate_lower`) with
+symmetry holding by construction.  The prediction touches the robot rows only (O(n)).
+
+:func:`check_pose_covariance` is the fast validation of a 3x3 covariance that every prediction
+makes (its odometry step's covariance), written beside the storage because it is on the
+filter's hot path.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.lib.stride_tricks import as_strided
+
+from twinslam.ekf._blas import downdate_lower
+from twinslam.ekf.errors import EkfInputError
+from twinslam.frontend.checks import SYMMETRY_RTOL, check_covariance
+from twinslam.frontend.types import FloatArray
+
+log = logging.getLogger(__name__)
+
+
+def check_pose_covariance(cov: FloatArray, what: str) -> FloatArray:
+    """A finite symmetric positive semi-definite 3x3 matrix, or :class:`EkfInputError`.
+
+    The rules are :func:`twinslam.frontend.checks.check_covariance`'s (``definite=False``).
+    Every prediction checks its step's covariance, so the accepting case is decided here in
+    scalars (finite, symmetric within ``SYMMETRY_RTOL``, and a 3x3 LDL^T of the symmetric part
+    shifted by ``1e-12`` of its scale succeeds), about ten times cheaper than the numpy
+    calls; any matrix that fails this fast test goes to ``check_covariance``, which accepts
+    it or raises with the reason."""
+    c = np.asarray(cov, dtype=np.float64)
+    if c.shape == (3, 3):
+        (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = c.tolist()
+        values = (a00, a01, a02, a10, a11, a12, a20, a21, a22)
+        if all(math.isfinite(v) for v in values):
+            scale = max(max(abs(v) for v in values), 1e-300)
+            tol = SYMMETRY_RTOL * scale
+            if abs(a01 - a10) <= tol and abs(a02 - a20) <= tol and abs(a12 - a21) <= tol:
+                s01, s02, s12 = 0.5 * (a01 + a10), 0.5 * (a02 + a20), 0.5 * (a12 + a21)
+                shift = 1e-12 * scale
+                d0 = a00 + shift
+                if d0 > 0.0:
+                    l10, l20 = s01 / d0, s02 / d0
+                    d1 = a11 + shift - l10 * s01
+                    if d1 > 0.0:
+                        r12 = s12 - l20 * s01
+                        if a22 + shift - l20 * s02 - r12 * r12 / d1 > 0.0:
+                            return c
+    return check_covariance(c, 3, what, definite=False, error=EkfInputError)
+
+
+class StateGaussian:
+    """Mean ``mu`` (length ``n = 3 + 2 m``) and covariance ``Sigma`` (``n x n``, lower triangle)
+    of the robot pose and ``m`` point landmarks, with room for ``capacity`` landmarks."""
+
+    def __init__(
+        self, pose: FloatArray, pose_cov: FloatArray, *, capacity: int, growth_factor: float
+    ) -> None:
+        self._growth = growth_factor
+        self._cap = capacity
+        dim = 3 + 2 * capacity
+        self._x: FloatArray = np.zeros(dim)
+        self._p: FloatArray = np.zeros((dim, dim))
+        self._m = 0
+        self._x[:3] = pose
+        self._p[:3, :3] = 0.5 * (pose_cov + pose_cov.T)
+
+    # -- sizes ---------------------------------------------------------------------------------
+
+    @property
+    def landmarks(self) -> int:
+        """Landmarks in the state, ``m``."""
+        return self._m
+
+    @property
+    def dim(self) -> int:
+        """``n = 3 + 2 m``."""
+        return 3 + 2 * self._m
+
+    @property
+    def capacity(self) -> int:
+        """Landmarks the buffers hold before the next reallocation."""
+        return self._cap
+
+    # -- reading -------------------------------------------------------------------------------
+
+    @property
+    def mean(self) -> FloatArray:
+        """The mean ``mu`` as a writable view (length ``n``): the filter updates it in place."""
+        out: FloatArray = self._x[: self.dim]
+        return out
+
+    def variance(self, i: int) -> float:
+        """``Sigma[i, i]``."""
+        return float(self._p[i, i])
+
+    def dense(self) -> FloatArray:
+        """A full symmetric copy of ``Sigma``."""
+        n = self.dim
+        lower = np.tril(self._p[:n, :n])
+        out: FloatArray = lower + np.tril(lower, -1).T
+        return out
+
+    def robot_block(self) -> FloatArray:
+        """A symmetric copy of the 3x3 robot block ``Sigma_rr``."""
+        out: FloatArray = self._p[:3, :3].copy()
+        out[0, 1], out[0, 2], out[1, 2] = out[1, 0], out[2, 0], out[2, 1]
+        return out
+
+    def robot_cross(self) -> FloatArray:
+        """The landmark-robot block ``Sigma_mr`` (``(2 m, 3)``), a read-only view."""
+        out: FloatArray = self._p[3 : self.dim, :3]
+        out = out.view()
+        out.flags.writeable = False
+        return out
+
+    def robot_rows(self) -> FloatArray:
+        """The robot rows ``Sigma_r,:`` (``(3, n)``) of the full matrix, a copy."""
+        n = self.dim
+        out = np.empty((3, n))
+        out[:, :3] = self.robot_block()
+        out[:, 3:] = self._p[3:n, :3].T
+        return out
+
+    def landmark_blocks(self) -> FloatArray:
+        """Symmetric copies of the ``(m, 2, 2)`` landmark diagonal blocks (O(m))."""
+        item = self._p.itemsize
+        dim = self._p.shape[0]
+        view: FloatArray = as_strided(
+            self._p[3:, 3:],
+            shape=(self._m, 2, 2),
+            strides=(2 * (dim + 1) * item, dim * item, item),
+            writeable=False,
+        )
+        out: FloatArray = view.copy()
+        out[:, 0, 1] = out[:, 1, 0]
+        return out
+
+    def column(self, i: int) -> FloatArray:
+        """The full column ``Sigma[:, i]`` (length ``n``)."""
+        n = self.dim
+        out = np.empty(n)
+        out[: i + 1] = self._p[i, : i + 1]
+        out[i + 1 :] = self._p[i + 1 : n, i]
+        return out
+
+    def columns(self, cols: Sequence[int]) -> FloatArray:
+        """Full columns ``Sigma[:, cols]`` (``(n, c)``)."""
+        n = self.dim
+        p = self._p[:n, :n]
+        c = np.asarray(cols, dtype=np.int64)
+        rows = np.arange(n)[:, None]
+        out: FloatArray = np.where(rows >= c[None, :], p[:, c], p[c, :].T)
+        return out
+
+    def landmark_columns(self, a: int) -> FloatArray:
+        """The five full columns ``Sigma[:, (0, 1, 2, a, a + 1)]`` (``(n, 5)``) that a
+        range-bearing Jacobian of the landmark at state entry ``a`` touches: the fast form of
+        :meth:`columns` for the per-observation update."""
+        p = self._p[: self.dim, : self.dim]
+        pc = p[:, [0, 1, 2, a, a + 1]]
+        pc[0, 1] = p[1, 0]
+        pc[:2, 2] = p[2, :2]
+        pc[:a, 3] = p[a, :a]
+        pc[: a + 1, 4] = p[a + 1, : a + 1]
+        return pc
+
+    def block(self, cols: Sequence[int]) -> FloatArray:
+        """The symmetric sub-matrix ``Sigma[cols][:, cols]``."""
+        c = np.asarray(cols)
+        sub = self._p[np.ix_(c, c)]
+        out: FloatArray = np.where(c[:, None] >= c[None, :], sub, sub.T)
+        return out
+
+    # -- changing ------------------------------------------------------------------------------
+
+    def propagate_robot(self, f_x: FloatArray, q: FloatArray) -> None:
+        """The prediction's covariance: ``Sigma_rr <- F_x Sigma_rr F_x^T + Q`` and
+        ``Sigma_mr <- Sigma_mr F_x^T`` (the landmark block is untouched; O(n))."""
+        n = self.dim
+        p_rr = f_x @ self.robot_block() @ f_x.T + q
+        self._p[:3, :3] = 0.5 * (p_rr + p_rr.T)
+        if n > 3:
+            p_mr = self._p[3:n, :3]
+            p_mr[...] = p_mr @ f_x.T
+
+    def downdate(self, w: FloatArray) -> None:
+        """``Sigma <- Sigma - W W^T`` in place (``W`` is ``(n, k)``), lower triangle, by BLAS
+        where the matrix is large enough (:func:`twinslam.ekf._blas.downdate_lower`)."""
+        n = self.dim
+        downdate_lower(self._p[:n, :n], w)
+
+    def append_landmark(self, mean: FloatArray, cross: FloatArray, cov: FloatArray) -> None:
+        """Augment the state with one landmark: ``mu_m = mean``, ``Sigma_m,: = cross``
+        (``(2, n)``, the rows against the current state) and ``Sigma_mm = cov`` (2x2)."""
+        n = self.dim
+        self._reserve(self._m + 1)
+        self._x[n : n + 2] = mean
+        self._p[n : n + 2, :n] = cross
+        self._p[n : n + 2, n : n + 2] = cov
+        self._m += 1
+
+    def snapshot(self) -> tuple[FloatArray, FloatArray]:
+        """Copies of the mean and of the stored covariance (only its lower triangle is
+        meaningful), for :meth:`restore`."""
+        n = self.dim
+        return self._x[:n].copy(), self._p[:n, :n].copy()
+
+    def restore(self, mean: FloatArray, stored: FloatArray) -> None:
+        """Set the mean and the stored covariance (lower triangle read) of the current size."""
+        n = self.dim
+        self._x[:n] = mean
+        self._p[:n, :n] = stored
+
+    def _reserve(self, landmarks: int) -> None:
+        """Make room for ``landmarks`` landmarks, reallocating geometrically when full."""
+        if landmarks <= self._cap:
+            return
+        cap = max(landmarks, math.ceil(self._cap * self._growth))
+        n = self.dim
+        dim = 3 + 2 * cap
+        x = np.zeros(dim)
+        p = np.zeros((dim, dim))
+        x[:n] = self._x[:n]
+        p[:n, :n] = self._p[:n, :n]
+        self._x, self._p, self._cap = x, p, cap
+        log.debug("covariance capacity grown to %d landmarks", cap)
