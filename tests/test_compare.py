@@ -559,9 +559,9 @@ def test_the_pass_scores_every_assignment_against_the_true_ids(policy: str) -> N
         assert e["nees_median"] is not None
     # the graph's smoother keeps the graph's own assignments
     assert result.estimators["graph_batch"].associations == result.estimators["graph"].associations
-    # the EKF's count of mixture updates (none: its default rejects) is reported, the graph has
-    # no such update and no such key
-    assert ev.metrics()["estimators"]["ekf"]["mixture_updates"] == 0
+    # a count of mixture updates is reported only by a back end that has them turned on (the
+    # EKF's default rejects; the graph has no such update)
+    assert "mixture_updates" not in ev.metrics()["estimators"]["ekf"]
     assert "mixture_updates" not in ev.metrics()["estimators"]["graph"]
 
 

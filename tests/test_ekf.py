@@ -1226,7 +1226,9 @@ def test_unknown_association_policies_on_the_filters_belief(policy: str) -> None
     ``joint_hph``): ids stripped from a synthetic 60 s run on a 1 m grid of landmarks."""
     grid = np.array([[x, y] for x in np.arange(-2.5, 3.0, 1.0) for y in np.arange(-1.5, 4.0, 1.0)])
     _, events = synthetic_run(11, 60.0, landmarks=grid)
-    ekf = make_ekf(policy=make_policy(AssociationConfig(policy=policy)))  # type: ignore[arg-type]
+    # JCBB bounded by its node count only, so that the result does not depend on machine load
+    config = AssociationConfig(policy=policy, jcbb_max_time_s=10.0)  # type: ignore[arg-type]
+    ekf = make_ekf(policy=make_policy(config))
     seen: set[int] = set()
     truth = Pose2.identity()
     for ev in events:

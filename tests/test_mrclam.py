@@ -411,6 +411,9 @@ def test_rerun_from_the_saved_config_reproduces_an_mrclam_run(tmp_path: Path) ->
     a = json.loads((first / "metrics.json").read_text(encoding="utf-8"))
     b = json.loads((second / "metrics.json").read_text(encoding="utf-8"))
     assert without_runtimes(a) == without_runtimes(b)
+    # the EKF's mixture update is on there (the overlay turns it on) and its count is reported
+    assert a["estimators"]["ekf"]["mixture_updates"] >= 0
+    assert "mixture_updates" not in a["estimators"]["graph"]
     # the saved file holds the source's recommended options, written out
     saved = load_config(first / "config.yaml")
     assert saved.association.careful.enabled
