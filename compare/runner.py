@@ -18,8 +18,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from twinslam.compare.outcome import EstimatorRun, RunResult
 from twinslam.compare.sources import adapter
-from twinslam.compare.streaming import EstimatorRun, RunResult, run
+from twinslam.compare.streaming import run
 from twinslam.frontend.association import make_policy
 from twinslam.frontend.backend import Backend
 from twinslam.frontend.conditioning import prepare
