@@ -124,10 +124,8 @@ class StateGaussian:
         return out
 
     def robot_cross(self) -> FloatArray:
-        """The landmark-robot block ``Sigma_mr`` (``(2 m, 3)``), a read-only view."""
+        """The landmark-robot block ``Sigma_mr`` (``(2 m, 3)``): a view, for reading only."""
         out: FloatArray = self._p[3 : self.dim, :3]
-        out = out.view()
-        out.flags.writeable = False
         return out
 
     def robot_rows(self) -> FloatArray:

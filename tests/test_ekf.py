@@ -18,6 +18,7 @@ from hypothesis import strategies as st
 from scipy.stats import chi2
 
 from twinslam.ekf import _blas, models
+from twinslam.ekf.covariance import StateGaussian, check_pose_covariance
 from twinslam.ekf.dense import dense_add_landmark, dense_predict, dense_update
 from twinslam.ekf.errors import EkfError, EkfInputError
 from twinslam.ekf.slam import EkfConfig, EkfSlam
@@ -28,6 +29,7 @@ from twinslam.frontend.association import (
     LandmarkBelief,
     make_policy,
 )
+from twinslam.frontend.checks import check_covariance
 from twinslam.frontend.cylinders import CylinderDetector, DetectorConfig
 from twinslam.frontend.errors import ConfigError, InputError
 from twinslam.frontend.measurements import observations_from_landmarks
@@ -549,6 +551,63 @@ def test_in_place_downdate_updates_the_lower_triangle_inside_its_view(n: int) ->
     )
     if n >= _blas.INPLACE_MIN_DIM:
         assert _blas.inplace_available()
+
+
+def test_state_gaussian_reads_full_rows_and_blocks_from_its_lower_triangle() -> None:
+    """Every accessor of the storage equals the same slice of the dense matrix, through a
+    reallocation, with garbage in the unmaintained upper triangle."""
+    rng = np.random.default_rng(3)
+    a = rng.standard_normal((3, 3))
+    st = StateGaussian(rng.standard_normal(3), a @ a.T, capacity=1, growth_factor=1.5)
+    for _ in range(6):
+        n = st.dim
+        cross = 0.01 * rng.standard_normal((2, n))
+        st.append_landmark(rng.standard_normal(2), cross, np.eye(2) + 0.1)
+    assert st.landmarks == 6
+    assert st.capacity >= 6
+    mean, stored = st.snapshot()
+    stored[np.triu_indices(st.dim, 1)] = np.nan  # the upper triangle is never read
+    st.restore(mean, stored)
+    p = st.dense()
+    assert np.array_equal(p, p.T)
+    assert not np.isnan(p).any()
+    five = [0, 1, 2, 11, 12]  # the columns H of landmark 4 touches
+    np.testing.assert_array_equal(st.columns(five), p[:, five])
+    np.testing.assert_array_equal(st.landmark_columns(11), p[:, five])
+    np.testing.assert_array_equal(st.column(2), p[:, 2])
+    np.testing.assert_array_equal(st.block([0, 5, 6, 1]), p[np.ix_([0, 5, 6, 1], [0, 5, 6, 1])])
+    np.testing.assert_array_equal(st.robot_block(), p[:3, :3])
+    np.testing.assert_array_equal(st.robot_rows(), p[:3, :])
+    np.testing.assert_array_equal(st.robot_cross(), p[3:, :3])
+    for k, block in enumerate(st.landmark_blocks()):
+        np.testing.assert_array_equal(block, p[3 + 2 * k : 5 + 2 * k, 3 + 2 * k : 5 + 2 * k])
+    w = 0.01 * rng.standard_normal((st.dim, 2))
+    st.downdate(w)
+    np.testing.assert_allclose(st.dense(), p - w @ w.T, rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize(
+    "cov",
+    [
+        np.diag([1e-4, 4e-5, 1e-4]),
+        np.diag([1e-4, 0.0, 1e-4]),  # semi-definite: accepted
+        np.zeros((3, 3)),
+        np.array([[1.0, 1.0, 0.0], [1.0, 1.0, 0.0], [0.0, 0.0, 1.0]]),  # singular PSD
+        np.diag([1e-4, -1e-3, 1e-4]),
+        np.array([[1.0, 2.0, 0.0], [2.0, 1.0, 0.0], [0.0, 0.0, 1.0]]),  # indefinite
+        np.array([[1.0, 0.1, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]),  # asymmetric
+        np.diag([1.0, np.inf, 1.0]),
+        np.eye(2),
+    ],
+)
+def test_fast_pose_covariance_check_decides_as_the_shared_check(cov: FloatArray) -> None:
+    try:
+        check_covariance(cov, 3, "cov", definite=False, error=EkfInputError)
+    except EkfInputError:
+        with pytest.raises(EkfInputError):
+            check_pose_covariance(cov, "cov")
+    else:
+        assert check_pose_covariance(cov, "cov") is not None
 
 
 def test_capacity_grows_geometrically_and_keeps_the_state() -> None:
