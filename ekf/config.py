@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from twinslam.ekf.linearisation import JacobianChoice
-from twinslam.frontend.checks import require_nonnegative, require_positive
+from twinslam.frontend.checks import require_choice, require_nonnegative, require_positive
 from twinslam.frontend.errors import ConfigError
 
 _JACOBIANS = ("current", "first_estimates", "observability_constrained")
@@ -76,10 +76,7 @@ class EkfConfig:
     ambiguous_max_extent_m: float = math.inf
 
     def __post_init__(self) -> None:
-        if self.landmark_init not in ("inverse", "placeholder"):
-            raise ConfigError(
-                f"ekf.landmark_init must be 'inverse' or 'placeholder', got {self.landmark_init!r}"
-            )
+        require_choice("ekf", "landmark_init", self.landmark_init, ("inverse", "placeholder"))
         require_positive(
             "ekf",
             placeholder_variance_m2=self.placeholder_variance_m2,
@@ -95,20 +92,13 @@ class EkfConfig:
         require_positive("ekf", growth_factor=self.growth_factor)
         if self.growth_factor <= 1.0:
             raise ConfigError(f"ekf.growth_factor must be > 1, got {self.growth_factor!r}")
-        if self.jacobians not in _JACOBIANS:
-            raise ConfigError(
-                "ekf.jacobians must be 'current', 'first_estimates' or "
-                f"'observability_constrained', got {self.jacobians!r}"
-            )
+        require_choice("ekf", "jacobians", self.jacobians, _JACOBIANS)
         if self.jacobians != "current" and self.iterations > 1:
             raise ConfigError(
                 f"ekf.jacobians = {self.jacobians!r} linearises once per update; it cannot be "
                 f"combined with ekf.iterations = {self.iterations} (use 1)"
             )
-        if self.ambiguous not in ("reject", "mixture"):
-            raise ConfigError(
-                f"ekf.ambiguous must be 'reject' or 'mixture', got {self.ambiguous!r}"
-            )
+        require_choice("ekf", "ambiguous", self.ambiguous, ("reject", "mixture"))
         if self.ambiguous == "mixture" and self.iterations > 1:
             raise ConfigError(
                 "ekf.ambiguous = 'mixture' updates once per candidate landmark; it cannot be "

@@ -126,3 +126,17 @@ def check_covariances_2x2(
             else "is not positive definite"
         )
         raise error(f"{what}, observation {i}: covariance {problem}: {c[i].tolist()}")
+
+
+def require_choice(
+    owner: str,
+    name: str,
+    value: Any,
+    choices: tuple[Any, ...],
+    *,
+    error: type[TwinslamError] = ConfigError,
+) -> None:
+    """``value`` is one of ``choices`` (an option whose type is a ``Literal``)."""
+    if value not in choices:
+        allowed = ", ".join(repr(c) for c in choices)
+        raise error(f"{_field(owner, name)} must be one of {allowed}, got {value!r}")

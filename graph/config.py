@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-from twinslam.frontend.checks import require_nonnegative, require_positive
+from twinslam.frontend.checks import require_choice, require_nonnegative, require_positive
 from twinslam.frontend.errors import ConfigError
 
 RobustKernel = Literal["none", "huber", "cauchy"]
@@ -104,12 +104,7 @@ class GraphConfig:
                 "GraphConfig.batch_recheck_matches must be true or false, "
                 f"got {self.batch_recheck_matches!r}"
             )
-        if self.robust_kernel not in ("none", "huber", "cauchy"):
-            raise ConfigError(
-                f"GraphConfig.robust_kernel must be none, huber or cauchy, "
-                f"got {self.robust_kernel!r}"
-            )
-        if self.factorization not in ("qr", "cholesky"):
-            raise ConfigError(
-                f"GraphConfig.factorization must be qr or cholesky, got {self.factorization!r}"
-            )
+        require_choice(
+            "GraphConfig", "robust_kernel", self.robust_kernel, ("none", "huber", "cauchy")
+        )
+        require_choice("GraphConfig", "factorization", self.factorization, ("qr", "cholesky"))

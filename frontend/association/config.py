@@ -23,7 +23,7 @@ from twinslam.frontend.association.simple import (
     MahalanobisPolicy,
     NearestPolicy,
 )
-from twinslam.frontend.checks import require_nonnegative, require_positive
+from twinslam.frontend.checks import require_choice, require_nonnegative, require_positive
 from twinslam.frontend.errors import ConfigError
 
 PolicyName = Literal["known", "nearest", "mahalanobis", "jcbb"]
@@ -160,11 +160,9 @@ class AssociationConfig:
     careful: CarefulConfig = dataclasses.field(default_factory=CarefulConfig)
 
     def __post_init__(self) -> None:
-        if self.policy not in ("known", "nearest", "mahalanobis", "jcbb"):
-            raise ConfigError(
-                f"AssociationConfig.policy must be one of known, nearest, mahalanobis, jcbb; "
-                f"got {self.policy!r}"
-            )
+        require_choice(
+            "AssociationConfig", "policy", self.policy, ("known", "nearest", "mahalanobis", "jcbb")
+        )
         require_positive(
             "AssociationConfig",
             nearest_max_distance_m=self.nearest_max_distance_m,
