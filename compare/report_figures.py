@@ -101,7 +101,7 @@ def trajectories_figure(evaluation: Evaluation) -> Any:
         assert e.run is not None
         traj = e.run.trajectory[_stride(len(e.run.trajectory))]
         pts = np.array([[p.pose.x, p.pose.y] for p in traj]).reshape(-1, 2)
-        style = "--" if e.name == "graph_batch" else "-"
+        style = "--" if e.name.endswith("_batch") else "-"
         ax.plot(
             pts[:, 0],
             pts[:, 1],
