@@ -19,16 +19,15 @@ demo: $(STAMP)
 
 test: lint typecheck pytest
 
-# tools/ (maintenance scripts) is linted once it exists.
-LINTED := $(PACKAGES) tests bench $(wildcard tools)
+LINTED := $(PACKAGES) tests bench tools
 
 lint: $(STAMP)
 	$(BIN)/ruff check $(LINTED)
 
 # mypy sees the packages under their installed names (twinslam.<folder>) through a link tree,
 # and beside them tests/ (as tests.*, with the relaxations of pyproject's override) and bench/
-# (whose scripts import each other by their bare names, hence bench on the search path).
-TYPECHECKED := twinslam tests bench
+# (whose scripts import each other by their bare names, hence bench on the search path) and tools/.
+TYPECHECKED := twinslam tests bench tools
 
 typecheck: $(STAMP)
 	@rm -rf build/typecheck && mkdir -p build/typecheck/twinslam
