@@ -125,8 +125,7 @@ class Cylinders:
         for i, (x, y, r) in enumerate(zip(self.x_m, self.y_m, radii, strict=True)):
             if not (math.isfinite(x) and math.isfinite(y)):
                 raise ConfigError(f"cylinder {i} (id {ids[i]}) has a non-finite centre")
-            if not (math.isfinite(r) and r > 0):
-                raise ConfigError(f"radius_m[{i}] must be positive, got {r!r}")
+            _positive("", **{f"radius_m[{i}]": r})
 
     def __len__(self) -> int:
         return len(self.x_m)
@@ -174,8 +173,7 @@ class ConstantTwist:
     omega_rad_s: float = 0.0
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.vx_m_s) and math.isfinite(self.omega_rad_s)):
-            raise ConfigError("vx_m_s and omega_rad_s must be finite")
+        require_finite("", vx_m_s=self.vx_m_s, omega_rad_s=self.omega_rad_s)
 
 
 @dataclass(frozen=True, slots=True)
@@ -196,8 +194,7 @@ class TwistSequence:
                 f"{n}, {len(self.vx_m_s)}, {len(self.omega_rad_s)}"
             )
         for i, d in enumerate(self.durations_s):
-            if not (math.isfinite(d) and d > 0):
-                raise ConfigError(f"durations_s[{i}] must be positive, got {d!r}")
+            _positive("", **{f"durations_s[{i}]": d})
         for name in ("vx_m_s", "omega_rad_s"):
             if not all(math.isfinite(v) for v in getattr(self, name)):
                 raise ConfigError(f"{name} must be finite")
@@ -458,8 +455,7 @@ class Scenario:
     drive: DriveConfig = field(default_factory=DriveConfig)
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.duration_s) and self.duration_s > 0):
-            raise ConfigError(f"duration_s must be positive, got {self.duration_s!r}")
+        require_positive("", duration_s=self.duration_s)
         rates = self.rates
         rates.steps_per(rates.encoder_hz, "rates.encoder_hz")
         rates.steps_per(rates.truth_hz, "rates.truth_hz")

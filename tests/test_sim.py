@@ -656,7 +656,7 @@ def test_malformed_yaml_names_the_file_and_line(tmp_path: Path) -> None:
         (
             {"world": {"cylinders": {"x_m": [0.0, 1.0], "y_m": [1.0, 1.0],
                                      "radius_m": [0.05, -0.1]}}},
-            r"scenario\.yaml: world\.cylinders: radius_m\[1\] must be positive",
+            r"scenario\.yaml: world\.cylinders: radius_m\[1\] must be a positive number",
         ),
         ({"robot": {"track_width_m": 0.0}}, r"scenario\.yaml: robot: .*track_width_m"),
         ({"duration_s": "long"}, r"scenario\.yaml: duration_s: expected a number"),
