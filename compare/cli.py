@@ -41,6 +41,18 @@ DEMO_SENSOR: Final = "lidar"
 DEMO_ASSOCIATION: Final = "mahalanobis"
 
 
+def _seed(text: str) -> int:
+    """A seed of numpy's generator: a whole number >= 0 (argparse turns the error into a usage
+    line and exit code 2)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {value}")
+    return value
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="twinslam",
@@ -69,7 +81,7 @@ def _parser() -> argparse.ArgumentParser:
         choices=("known", "nearest", "mahalanobis", "jcbb"),
         help="data association policy",
     )
-    run.add_argument("--seed", type=int, help="random seed of the simulation")
+    run.add_argument("--seed", type=_seed, help="random seed of the simulation")
     run.add_argument("--out", type=Path, help="result folder (default results/<source>)")
     run.add_argument(
         "--shared-association",
@@ -92,7 +104,7 @@ def _parser() -> argparse.ArgumentParser:
 
     sim = sub.add_parser("simulate", help="simulate a world; optionally record it as a ROS 2 bag")
     sim.add_argument("--world", required=True, help="shipped world name or scenario YAML file")
-    sim.add_argument("--seed", type=int, default=0)
+    sim.add_argument("--seed", type=_seed, default=0)
     sim.add_argument("--duration", type=float, help="simulate only this many seconds")
     sim.add_argument("--out", type=Path, help="write the recording as a bag (e.g. run.mcap)")
     sim.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap")
@@ -106,7 +118,7 @@ def _parser() -> argparse.ArgumentParser:
         "both back ends)",
     )
     demo.add_argument("--out", type=Path, default=Path("results/demo"), help="result folder")
-    demo.add_argument("--seed", type=int, default=0)
+    demo.add_argument("--seed", type=_seed, default=0)
     _progress_option(demo)
     return parser
 
@@ -254,7 +266,8 @@ def _summary(evaluation: Evaluation) -> str:
         if e["error"] == "not run":
             continue
         if e["error"]:
-            lines.append(f"{name:<12} failed: {e['error']}")
+            first = str(e["error"]).strip().splitlines()[0]
+            lines.append(f"{name:<12} failed: {first}")
             continue
         lines.append(
             f"{name:<12} {f(e['ate_rmse_m'], '.4f'):>13}"
@@ -288,9 +301,23 @@ def _run_one(config: RunConfig, out: Path, a: argparse.Namespace) -> Evaluation:
         _export(evaluation, a.export_bag)
     print(_summary(evaluation))
     for name, error in evaluation.run.failures.items():
-        print(f"twinslam: {name} failed and was dropped: {error}", file=sys.stderr)
+        first = error.strip().splitlines()[0] if error.strip() else error
+        print(f"twinslam: {name} failed and was dropped: {first}", file=sys.stderr)
     print(f"report: {folder.report.resolve()}  ({time.perf_counter() - started:.1f} s)")
     return evaluation
+
+
+def _slam_failed(config: RunConfig, evaluation: Evaluation, out: Path) -> str | None:
+    """Why the run cannot stand as a SLAM result: every SLAM back end it asked for failed."""
+    slam = [name for name in config.backends if name != "odometry"]
+    failed = evaluation.run.failures
+    if slam and all(name in failed for name in slam):
+        return f"{out}: every SLAM back end failed ({', '.join(slam)})"
+    return None
+
+
+class BackendsFailed(TwinslamError):
+    """Every SLAM back end of a run failed: the result folder is written, the exit code is 2."""
 
 
 def _export(evaluation: Evaluation, path: Path) -> None:
@@ -319,6 +346,13 @@ def cmd_run(a: argparse.Namespace) -> int:
         assert a.mrclam is not None
         where = a.out if a.out is not None else Path("results") / f"{a.mrclam.name}-all"
         _write_robot_summary(evaluations, where)
+    problems = [
+        why
+        for (_, evaluation), (config, out) in zip(evaluations, jobs, strict=True)
+        if (why := _slam_failed(config, evaluation, out)) is not None
+    ]
+    if problems:
+        raise BackendsFailed("; ".join(problems) + " (the report holds what was estimated)")
     return 0
 
 
@@ -425,7 +459,10 @@ def cmd_demo(a: argparse.Namespace) -> int:
         f"{DEMO_ASSOCIATION} association; odometry, EKF, iSAM2 graph and its batch solution"
     )
     a.export_bag = None
-    _run_one(config, a.out, a)
+    evaluation = _run_one(config, a.out, a)
+    why = _slam_failed(config, evaluation, a.out)
+    if why is not None:
+        raise BackendsFailed(why + " (the report holds what was estimated)")
     return 0
 
 

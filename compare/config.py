@@ -175,6 +175,10 @@ class RunConfig:
                 "association 'known' needs landmark ids, which lidar cylinders do not carry: "
                 "use sensor 'fake' or another association policy"
             )
+        if not self.backends:
+            raise ConfigError("backends: name at least one of odometry, ekf, graph")
+        if self.seed < 0:
+            raise ConfigError(f"seed must be a whole number >= 0, got {self.seed}")
         if len(set(self.backends)) != len(self.backends):
             raise ConfigError(f"backends: listed twice in {list(self.backends)}")
         if self.shared_association and not {"ekf", "graph"} <= set(self.backends):
@@ -200,7 +204,8 @@ def config_from_mapping(values: Mapping[str, Any], where: str = "") -> RunConfig
     from twinslam.compare.sources import recommended
 
     try:
-        source = build(SourceConfig, values.get("source") or to_dict(SourceConfig()), "source")
+        given = values.get("source")
+        source = build(SourceConfig, given, "source") if given else RunConfig().source
         return build(RunConfig, merge(recommended(source), values))
     except ConfigError as exc:
         raise ConfigError(f"{where}: {exc}" if where else str(exc)) from exc

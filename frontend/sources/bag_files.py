@@ -91,7 +91,7 @@ def write_bag_atomically(
     if not parent.is_dir():
         raise BagWriteError(f"{target}: the folder {parent} does not exist")
     if target.exists() and not overwrite:
-        raise BagWriteError(f"{target} exists already (pass overwrite=True to replace it)")
+        raise BagWriteError(f"{target} exists already (remove it or choose another name)")
     if target.exists() and target.is_dir() != (not single):
         raise BagWriteError(f"{target} exists and is a {'folder' if target.is_dir() else 'file'}")
     tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".partial", dir=parent))

@@ -1,0 +1,129 @@
+"""Bad input gets one clear error line and exit code 2, never a traceback and never exit 0 with
+a result the input cannot support (the cases of a hostile user's pass over the CLI)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from twinslam.compare.cli import main
+from twinslam.compare.config import load_config
+
+
+def _run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
+    try:
+        code = main(argv)
+    except SystemExit as exc:  # argparse's usage errors
+        code = int(exc.code or 0)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def _config(tmp_path: Path, body: str) -> Path:
+    path = tmp_path / "config.yaml"
+    path.write_text("twinslam:\n  ros__parameters:\n" + body, encoding="utf-8")
+    return path
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["run", "--world", "basic", "--seed", "-1"],
+        ["simulate", "--world", "basic", "--seed", "-1"],
+        ["demo", "--seed", "-1"],
+        ["run", "--world", "basic", "--seed", "x"],
+    ],
+)
+def test_a_negative_or_malformed_seed_is_a_usage_error(
+    argv: list[str], capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    code, _, err = _run([*argv, "--out", str(tmp_path / "out")], capsys)
+    assert code == 2
+    assert "--seed" in err
+    assert "whole number >= 0" in err
+    assert "Traceback" not in err
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize(
+    ("body", "message"),
+    [
+        ("    seed: -1\n", "seed must be a whole number >= 0"),
+        ("    backends: []\n", "backends: name at least one"),
+        ("    source: {world: basic}\n    record_period_s: fast\n", "record_period_s"),
+    ],
+)
+def test_bad_config_values_name_the_file_and_the_field(
+    body: str, message: str, capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    path = _config(tmp_path, body)
+    code, _, err = _run(["run", "--config", str(path), "--out", str(tmp_path / "o")], capsys)
+    assert code == 2
+    assert str(path) in err
+    assert message in err
+    assert len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_config_that_is_not_utf8_is_one_error(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    path = tmp_path / "latin1.yaml"
+    path.write_bytes("twinslam:\n  ros__parameters:\n    # caf\xe9\n".encode("latin-1"))
+    code, _, err = _run(["run", "--config", str(path), "--out", str(tmp_path / "o")], capsys)
+    assert code == 2
+    assert f"{path}: not a UTF-8 text file" in err
+    assert "Traceback" not in err
+
+
+def test_an_exponent_without_a_dot_is_a_number(tmp_path: Path) -> None:
+    """YAML 1.1 reads ``1e-2`` as a string; a number field takes it as the number it is."""
+    path = _config(tmp_path, "    record_period_s: 1e-2\n    metrics: {landmark_gate_m: 5e-1}\n")
+    config = load_config(path)
+    assert config.record_period_s == pytest.approx(0.01)
+    assert config.metrics.landmark_gate_m == pytest.approx(0.5)
+
+
+def test_a_run_whose_slam_back_ends_all_failed_exits_2_and_keeps_its_report(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Fault injection: both SLAM back ends raise mid-run; dead reckoning goes on.  The result
+    folder says what happened, and the exit code says the run is not a SLAM result."""
+    from twinslam.ekf.slam import EkfSlam
+    from twinslam.graph.slam import GraphSlam
+
+    calls = {"n": 0}
+
+    def broken(self: object, *args: object, **kwargs: object) -> object:
+        calls["n"] += 1
+        raise RuntimeError("injected failure\nsecond line of a long GTSAM message")
+
+    monkeypatch.setattr(EkfSlam, "update", broken)
+    monkeypatch.setattr(GraphSlam, "update", broken)
+    out = tmp_path / "out"
+    argv = ["run", "--world", "basic", "--duration", "5", "--out", str(out)]
+    code, stdout, err = _run(argv, capsys)
+    assert code == 2
+    assert calls["n"] == 2  # each back end failed on its first update and was dropped
+    assert "every SLAM back end failed (ekf, graph)" in err
+    assert "Traceback" not in err
+    # the failure is one line in the table, not the exception's whole text
+    assert "ekf          failed: RuntimeError: injected failure" in stdout
+    assert "second line" not in stdout
+    metrics = json.loads((out / "metrics.json").read_text(encoding="utf-8"))
+    assert metrics["estimators"]["ekf"]["error"].startswith("RuntimeError: injected failure")
+    assert metrics["estimators"]["odometry"]["error"] is None
+
+
+def test_an_existing_bag_is_not_replaced_and_the_message_says_what_to_do(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    bag = tmp_path / "run.mcap"
+    bag.write_bytes(b"keep me")
+    argv = ["simulate", "--world", "basic", "--duration", "2", "--out", str(bag)]
+    code, _, err = _run(argv, capsys)
+    assert code == 2
+    assert "overwrite=True" not in err
+    assert bag.read_bytes() == b"keep me"
