@@ -503,24 +503,46 @@ def cmd_bag_info(a: argparse.Namespace) -> int:
 COMMANDS = {"run": cmd_run, "simulate": cmd_simulate, "bag-info": cmd_bag_info, "demo": cmd_demo}
 
 
+class _Terminated(BaseException):
+    """SIGTERM, raised where the process is so that cleanup runs (``finally`` blocks)."""
+
+
+def _on_sigterm(signum: int, frame: object) -> None:
+    raise _Terminated
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    """The ``twinslam`` command.  Exit codes: 0 done, 2 an error (one line on stderr), 130
+    interrupted (Ctrl-C), 143 terminated (SIGTERM); an interrupted or terminated run writes
+    nothing and leaves an earlier result folder as it was."""
+    import signal
+    import threading
+
     parser = _parser()
     a = parser.parse_args(argv)
     if a.command is None:
         parser.print_help()
         return 0
     _configure_logging(a.verbose)
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _on_sigterm) if main_thread else None
     try:
         return COMMANDS[a.command](a)
     except TwinslamError as exc:
         print(f"twinslam: error: {exc}", file=sys.stderr)
         return EXIT_ERROR
     except KeyboardInterrupt:
-        print("twinslam: interrupted", file=sys.stderr)
+        print("twinslam: interrupted: nothing was written", file=sys.stderr)
         return 130
+    except _Terminated:
+        print("twinslam: terminated: nothing was written", file=sys.stderr)
+        return 143
     except BrokenPipeError:  # output piped into a reader that stopped (e.g. `| head`)
         sys.stderr.close()
         return 0
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

@@ -71,6 +71,7 @@ def write_result_folder(evaluation: Evaluation, out: Path, *, config_yaml: str) 
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
     try:
+        os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes it 0700; a result folder follows the umask
         (tmp / "config.yaml").write_text(config_yaml, encoding="utf-8")
         trajectories = _write_trajectories(evaluation, tmp / "trajectories")
         figures = write_figures(evaluation, tmp)
@@ -89,6 +90,13 @@ def write_result_folder(evaluation: Evaluation, out: Path, *, config_yaml: str) 
         config=out / "config.yaml",
         trajectories={k: out / "trajectories" / v.name for k, v in trajectories.items()},
     )
+
+
+def _umask() -> int:
+    """The process's umask (read by setting it and setting it back)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 def _write_trajectories(evaluation: Evaluation, folder: Path) -> dict[str, Path]:
@@ -151,6 +159,9 @@ def execute(
     rec = recording if recording is not None else load_recording(config)
     config = resolve(config, rec)
     result = run_config(config, recording=rec, progress=progress)
+    if result.interrupted:
+        # a part of a run is not its result: nothing is written, an earlier result stays
+        raise KeyboardInterrupt
     evaluation = evaluate(
         result,
         alignment=Alignment(config.metrics.alignment),

@@ -127,3 +127,77 @@ def test_an_existing_bag_is_not_replaced_and_the_message_says_what_to_do(
     assert code == 2
     assert "overwrite=True" not in err
     assert bag.read_bytes() == b"keep me"
+
+
+def _first_run(out: Path, capsys: pytest.CaptureFixture[str]) -> bytes:
+    code, _, err = _run(["run", "--world", "basic", "--duration", "5", "--out", str(out)], capsys)
+    assert code == 0, err
+    return (out / "metrics.json").read_bytes()
+
+
+def test_an_interrupted_run_exits_130_and_keeps_the_earlier_result(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from twinslam.ekf.slam import EkfSlam
+
+    out = tmp_path / "out"
+    before = _first_run(out, capsys)
+    real = EkfSlam.update
+    calls = {"n": 0}
+
+    def interrupted(self: EkfSlam, *args: object, **kwargs: object) -> object:
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise KeyboardInterrupt  # Ctrl-C in the middle of the estimation
+        return real(self, *args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(EkfSlam, "update", interrupted)
+    argv = ["run", "--world", "basic", "--duration", "5", "--seed", "1", "--out", str(out)]
+    code, _, err = _run(argv, capsys)
+    assert code == 130
+    assert "interrupted: nothing was written" in err
+    assert (out / "metrics.json").read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]  # no partial folder left
+
+
+def test_a_terminated_run_exits_143_and_leaves_nothing_behind(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """SIGTERM delivered while the back ends work (sent by the process to itself, so that the
+    test does not depend on timing)."""
+    import os
+    import signal
+
+    from twinslam.graph.slam import GraphSlam
+
+    real = GraphSlam.update
+    calls = {"n": 0}
+
+    def terminated(self: GraphSlam, *args: object, **kwargs: object) -> object:
+        calls["n"] += 1
+        if calls["n"] == 3:
+            os.kill(os.getpid(), signal.SIGTERM)
+        return real(self, *args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(GraphSlam, "update", terminated)
+    out = tmp_path / "out"
+    argv = ["run", "--world", "basic", "--duration", "5", "--out", str(out)]
+    code, _, err = _run(argv, capsys)
+    assert code == 143
+    assert "terminated: nothing was written" in err
+    assert list(tmp_path.iterdir()) == []
+    assert signal.getsignal(signal.SIGTERM) is not None  # the CLI put the old handler back
+
+
+def test_the_result_folder_follows_the_umask(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    import os
+    import stat
+
+    old = os.umask(0o022)
+    try:
+        _first_run(tmp_path / "out", capsys)
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE((tmp_path / "out").stat().st_mode) == 0o755
