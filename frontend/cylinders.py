@@ -25,15 +25,15 @@ Pipeline (every step vectorised over the beams and over the clusters of one scan
    ``inscribed_min_chord_m``, and points nearer an end than ``inscribed_end_fraction`` of the
    chord are left out of its statistics (Xavier et al. worked with millimetre noise; at 1 cm and
    a 5 cm chord the angles of a true cylinder range over 75-175 degrees, measured).
-4. **Circle fit**: the "hyperaccurate" algebraic fit of Al-Sharadqah & Chernov, "Error analysis
-   for circle fitting algorithms", Electronic Journal of Statistics 3 (2009) 886-911, section 7,
-   solved by SVD as the authors recommend (:func:`fit_circles`).  The centre reported is then
-   that of the geometric least-squares circle of a fixed radius (:func:`refine_fixed_radius`):
-   either the landmarks' known radius, or (default) the radius from the angle the cluster
-   subtends, ``R = D sin(W / 2)`` (:attr:`DetectorConfig.radius_from_beam_width`).  With 1 cm
-   range noise on 4-10 cm cylinders the free three-parameter fit leaves centre errors of
-   several centimetres along the line of sight; the beam span pins the radius to a few
-   millimetres, because the edge beams graze the cylinder.
+4. **Circle fit**: the "hyperaccurate" algebraic fit of Al-Sharadqah & Chernov, "Error analysis for
+   circle fitting algorithms", Electronic Journal of Statistics 3 (2009) 886-911, section 7, solved
+   by SVD as the authors recommend (:mod:`twinslam.frontend.circle_fit`).  The centre reported is
+   then that of the geometric least-squares circle of a fixed radius (:func:`refine_fixed_radius`):
+   either the landmarks' known radius, or (default) the radius from the angle the cluster subtends,
+   ``R = D sin(W / 2)`` (:attr:`DetectorConfig.radius_from_beam_width`).  With 1 cm range noise on
+   4-10 cm cylinders the free three-parameter fit leaves centre errors of several centimetres along
+   the line of sight; the beam span pins the radius to a few millimetres, because the edge beams
+   graze the cylinder.
 5. **Filters**: radius within ``[min_radius_m, max_radius_m]`` (and the free fit's radius
    consistent with it where the free fit is informative), RMS geometric residual
    of the final circle at most ``max_fit_rmse_m``, and the arc convex towards the sensor (the
@@ -61,20 +61,23 @@ import numpy as np
 from numpy.typing import NDArray
 
 from twinslam.frontend.checks import require_nonnegative
+from twinslam.frontend.circle_fit import (
+    center_covariances,
+    empty_float,
+    fit_circles,
+    offsets_of,
+    refine_fixed_radius,
+    sums,
+)
 from twinslam.frontend.errors import ConfigError, InputError
 from twinslam.frontend.se2 import wrap_angles
 from twinslam.frontend.types import FloatArray, IntArray, Observations, RobotDescription, ScanSample
 
 log = logging.getLogger(__name__)
 
-#: Relative size of the smallest singular value of ``[Z X Y 1]`` below which the points lie on a
-#: circle to machine precision and the Hyper eigenproblem is skipped (Al-Sharadqah & Chernov).
-_EXACT_FIT_RATIO = 1e-12
 #: A scan covers the full circle when ``n |angle_increment|`` is within this fraction of one
 #: increment of ``2 pi`` (then the last beam neighbours the first).
 _FULL_CIRCLE_SLACK = 0.5
-#: Gauss-Newton iterations of the fixed-radius refinement (it converges in 3-4 from the start).
-_REFINE_ITERATIONS = 6
 #: Gauss-Newton steps when the radius follows the centre distance (width radius).
 _WIDTH_ITERATIONS = 8
 
@@ -249,10 +252,6 @@ class DroppedCounts:
         )
 
 
-def _empty_float(*shape: int) -> FloatArray:
-    return np.zeros((0, *shape), dtype=np.float64)
-
-
 @dataclass(frozen=True, slots=True)
 class Detections:
     """The cylinders found in one scan.
@@ -275,186 +274,6 @@ class Detections:
 
     def __len__(self) -> int:
         return len(self.radii_m)
-
-
-@dataclass(frozen=True, slots=True)
-class CircleFits:
-    """Batched circle fits: ``centers (K, 2)``, ``radii (K,)`` (NaN where degenerate)."""
-
-    centers: FloatArray
-    radii: FloatArray
-
-
-def _offsets(sizes: IntArray) -> IntArray:
-    out: IntArray = np.concatenate(([0], np.cumsum(sizes)[:-1])).astype(np.int64)
-    return out
-
-
-def _sums(values: FloatArray, offsets: IntArray) -> FloatArray:
-    """Per-cluster sums over axis 0 of contiguous clusters starting at ``offsets``."""
-    out: FloatArray = np.add.reduceat(values, offsets, axis=0)
-    return out
-
-
-def fit_circles(points: FloatArray, sizes: IntArray) -> CircleFits:
-    """Hyper circle fits (Al-Sharadqah & Chernov 2009, solved by SVD; see the module docstring)
-    of consecutive clusters: cluster ``k`` is the next ``sizes[k]`` rows of ``points (P, 2)``.
-
-    All clusters are solved in one batched SVD.  A cluster with no finite circle (collinear
-    points) gets a NaN centre and radius.
-    """
-    k_count = len(sizes)
-    if k_count == 0:
-        return CircleFits(_empty_float(2), _empty_float())
-    sizes = np.asarray(sizes, dtype=np.int64)
-    offsets = np.concatenate(([0], np.cumsum(sizes)[:-1]))
-    owner = np.repeat(np.arange(k_count), sizes)
-    pos = np.arange(len(owner)) - offsets[owner]
-    counts = sizes.astype(np.float64)
-    means = (
-        np.stack(
-            [np.bincount(owner, points[:, 0], k_count), np.bincount(owner, points[:, 1], k_count)],
-            axis=1,
-        )
-        / counts[:, None]
-    )
-    xy = points - means[owner]
-    z = xy[:, 0] ** 2 + xy[:, 1] ** 2
-    design = np.zeros((k_count, max(int(sizes.max()), 4), 4))  # zero rows: S, V unchanged
-    design[owner, pos, 0] = z
-    design[owner, pos, 1] = xy[:, 0]
-    design[owner, pos, 2] = xy[:, 1]
-    design[owner, pos, 3] = 1.0
-    _, s, vt = np.linalg.svd(design, full_matrices=False)  # s (K, 4) descending, vt (K, 4, 4)
-    coeffs = vt[:, 3, :].copy()  # exact data: the null vector of [Z X Y 1]
-    general = s[:, 3] > _EXACT_FIT_RATIO * s[:, 0]
-    if general.any():
-        v = np.swapaxes(vt[general], 1, 2)  # columns are right-singular vectors
-        sg = s[general]
-        vt_g = vt[general]
-        w = (v * sg[:, None, :]) @ vt_g
-        w_inv = (v / sg[:, None, :]) @ vt_g
-        z_mean = np.bincount(owner, z, k_count)[general] / counts[general]
-        # Hyper constraint N; mean(X) = mean(Y) = 0 after centring.  N^-1 in closed form:
-        # N = [[8 zm, 0, 0, 2], [0, 1, 0, 0], [0, 0, 1, 0], [2, 0, 0, 0]].
-        n_inv = np.zeros((len(sg), 4, 4))
-        n_inv[:, 0, 3] = n_inv[:, 3, 0] = 0.5
-        n_inv[:, 1, 1] = n_inv[:, 2, 2] = 1.0
-        n_inv[:, 3, 3] = -2.0 * z_mean
-        sym = w @ n_inv @ w
-        sym = 0.5 * (sym + np.swapaxes(sym, 1, 2))
-        evals, evecs = np.linalg.eigh(sym)
-        # N is indefinite, so one eigenvalue is negative: take the smallest positive one.
-        pick = np.argmin(np.where(evals > 0, evals, np.inf), axis=1)
-        b = np.take_along_axis(evecs, pick[:, None, None], axis=2)[:, :, 0]
-        coeffs[general] = np.einsum("kij,kj->ki", w_inv, b)
-    a0, a1, a2, a3 = coeffs[:, 0], coeffs[:, 1], coeffs[:, 2], coeffs[:, 3]
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        centers = np.stack([-a1 / (2.0 * a0), -a2 / (2.0 * a0)], axis=1) + means
-        radius = np.sqrt(a1 * a1 + a2 * a2 - 4.0 * a0 * a3) / (2.0 * np.abs(a0))
-    bad = ~(np.isfinite(radius) & np.all(np.isfinite(centers), axis=1))
-    centers[bad] = np.nan
-    radius = np.where(bad, np.nan, radius)
-    return CircleFits(centers, radius)
-
-
-def refine_fixed_radius(
-    points: FloatArray,
-    sizes: IntArray,
-    radius_m: float | FloatArray,
-    start: FloatArray,
-    *,
-    half_angle_rad: FloatArray | None = None,
-    iterations: int = _REFINE_ITERATIONS,
-) -> tuple[FloatArray, FloatArray]:
-    """Centres ``(K, 2)`` and radii ``(K,)`` of least-squares circles of a given radius.
-
-    Minimises ``sum_i (|p_i - c| - R)^2`` per cluster by Gauss-Newton from ``start``: with unit
-    normals ``u_i = (p_i - c) / |p_i - c|`` the Jacobian rows are ``-u_i^T`` and the step is
-    ``c += (sum u u^T)^-1 sum u_i d_i``.  ``R`` is ``radius_m`` (one for all clusters or one per
-    cluster), or, with ``half_angle_rad`` given, ``R = |c| sin(half_angle)`` re-evaluated before
-    every step (the radius of a cylinder that subtends ``2 half_angle`` from the origin), so
-    the centre and the width radius converge together.  Written here rather than with
-    ``scipy.optimize.least_squares`` so that all clusters of a scan iterate together: one scipy
-    call per cluster costs about a millisecond, the whole scan's budget.
-    """
-    sizes = np.asarray(sizes, dtype=np.int64)
-    k_count = len(sizes)
-    if k_count == 0:
-        return _empty_float(2), _empty_float()
-    offsets = _offsets(sizes)
-    owner = np.repeat(np.arange(k_count), sizes)
-    c = np.array(start, dtype=np.float64, copy=True)
-    radius = np.array(np.broadcast_to(np.asarray(radius_m, dtype=np.float64), (k_count,)))
-    sin_half = None if half_angle_rad is None else np.sin(half_angle_rad)
-    x, y = points[:, 0], points[:, 1]
-    for _ in range(iterations):
-        if sin_half is not None:
-            radius = np.hypot(c[:, 0], c[:, 1]) * sin_half
-        dx = x - c[owner, 0]
-        dy = y - c[owner, 1]
-        dist = np.maximum(np.hypot(dx, dy), 1e-12)
-        ux, uy = dx / dist, dy / dist
-        res = dist - radius[owner]
-        sums = np.add.reduceat(
-            np.stack([ux * ux, ux * uy, uy * uy, ux * res, uy * res], axis=1), offsets, axis=0
-        )
-        a, b, d, gx, gy = sums.T
-        det = a * d - b * b
-        ok = np.abs(det) > 1e-18
-        safe = np.where(ok, det, 1.0)
-        c[:, 0] += np.where(ok, (d * gx - b * gy) / safe, 0.0)
-        c[:, 1] += np.where(ok, (a * gy - b * gx) / safe, 0.0)
-    if sin_half is not None:
-        radius = np.hypot(c[:, 0], c[:, 1]) * sin_half
-    return c, radius
-
-
-def center_covariances(
-    points: FloatArray,
-    sizes: IntArray,
-    centers: FloatArray,
-    radii: FloatArray,
-    ray_dirs: FloatArray,
-    ranges_m: FloatArray,
-    *,
-    range_std_m: float,
-    beam_angle_std_rad: float,
-    fixed_radius: bool,
-) -> FloatArray:
-    """First-order covariances ``(K, 2, 2)`` [m^2] of fitted circle centres, in the points' frame.
-
-    Model: point ``i`` is the true surface point moved by ``e_i`` along its beam direction
-    ``b_i`` (range noise, std ``range_std_m``) and by ``r_i f_i`` across it (beam direction
-    jitter, std ``beam_angle_std_rad``).  Only the component of that error along the circle's
-    unit normal ``u_i`` moves the fit, so the geometric residual ``d_i = |p_i - c| - R`` has
-    variance ``v_i = range_std^2 (u_i . b_i)^2 + (r_i beam_angle_std)^2 (u_i . t_i)^2`` with
-    ``t_i`` perpendicular to ``b_i``.  To first order in the noise the Hyper fit has the
-    covariance of the unweighted geometric fit (Al-Sharadqah & Chernov 2009, section 4: the
-    algebraic fits share the leading term), which with Jacobian rows ``J_i = -[u_i^T, 1]`` of
-    ``theta = (c_x, c_y, R)`` (``J_i = -u_i^T`` when the radius is fixed) is the sandwich
-    ``Cov = (J^T J)^-1 J^T diag(v) J (J^T J)^-1``; it equals the KCR lower bound when all ``v_i``
-    are equal.  The centre block is returned.
-    """
-    sizes = np.asarray(sizes, dtype=np.int64)
-    if len(sizes) == 0:
-        return _empty_float(2, 2)
-    offsets = _offsets(sizes)
-    owner = np.repeat(np.arange(len(sizes)), sizes)
-    diff = points - centers[owner]
-    u = diff / np.maximum(np.hypot(diff[:, 0], diff[:, 1]), 1e-12)[:, None]
-    tang = np.column_stack([-ray_dirs[:, 1], ray_dirs[:, 0]])
-    var = (range_std_m * np.sum(u * ray_dirs, axis=1)) ** 2 + (
-        ranges_m * beam_angle_std_rad * np.sum(u * tang, axis=1)
-    ) ** 2
-    jac = -u if fixed_radius else -np.column_stack([u, np.ones(len(u))])
-    outer = jac[:, :, None] * jac[:, None, :]
-    jtj = _sums(outer, offsets)
-    meat = _sums(outer * var[:, None, None], offsets)
-    inv = np.linalg.pinv(jtj, hermitian=True)
-    cov = (inv @ meat @ inv)[:, :2, :2]
-    out: FloatArray = 0.5 * (cov + np.swapaxes(cov, 1, 2))
-    return out
 
 
 class CylinderDetector:
@@ -509,13 +328,13 @@ class CylinderDetector:
 
     def _empty(self, stamp_ns: int, counts: dict[str, int]) -> Detections:
         obs = Observations(
-            stamp_ns, _empty_float(), _empty_float(), _empty_float(2, 2), None, _empty_float()
+            stamp_ns, empty_float(), empty_float(), empty_float(2, 2), None, empty_float()
         )
         return Detections(
             obs,
-            _empty_float(2),
-            _empty_float(),
-            _empty_float(),
+            empty_float(2),
+            empty_float(),
+            empty_float(),
             np.zeros(0, dtype=np.int64),
             DroppedCounts(**counts),
         )
@@ -591,7 +410,7 @@ class CylinderDetector:
         keep(big)
         if len(sizes) == 0:
             return self._empty(scan.stamp_ns, counts)
-        offsets = _offsets(sizes)
+        offsets = offsets_of(sizes)
         first, last = pts[offsets], pts[offsets + sizes - 1]
         chord = np.hypot(last[:, 0] - first[:, 0], last[:, 1] - first[:, 1])
         narrow = chord <= cfg.max_chord_m
@@ -603,7 +422,7 @@ class CylinderDetector:
             return self._empty(scan.stamp_ns, counts)
 
         # --- inscribed-angle test (Xavier et al. 2005) ---------------------------------------
-        offsets = _offsets(sizes)
+        offsets = offsets_of(sizes)
         owner = np.repeat(np.arange(k_count), sizes)
         to_a = pts[offsets][owner] - pts
         to_b = pts[offsets + sizes - 1][owner] - pts
@@ -614,14 +433,14 @@ class CylinderDetector:
             np.hypot(to_b[:, 0], to_b[:, 1]) > near
         )
         weight = interior.astype(np.float64)
-        n_int = _sums(weight, offsets)
+        n_int = sums(weight, offsets)
         safe_n = np.maximum(n_int, 1.0)
-        mean = _sums(weight * angle, offsets) / safe_n
-        spread = np.sqrt(_sums(weight * (angle - mean[owner]) ** 2, offsets) / safe_n)
+        mean = sums(weight * angle, offsets) / safe_n
+        spread = np.sqrt(sums(weight * (angle - mean[owner]) ** 2, offsets) / safe_n)
         # what range noise alone spreads the angles by: d(angle) ~ sigma (1/|PA| + 1/|PB|)
         inv_a = 1.0 / np.maximum(np.hypot(to_a[:, 0], to_a[:, 1]), 1e-9)
         inv_b = 1.0 / np.maximum(np.hypot(to_b[:, 0], to_b[:, 1]), 1e-9)
-        noise_var = _sums(weight * (inv_a**2 + inv_b**2), offsets) / safe_n * cfg.range_std_m**2
+        noise_var = sums(weight * (inv_a**2 + inv_b**2), offsets) / safe_n * cfg.range_std_m**2
         # (the end points' noise is common to every angle of a cluster: no 1/n for the mean)
         slack = cfg.inscribed_noise_sigmas * np.sqrt(noise_var)
         allowed = np.sqrt(
@@ -641,7 +460,7 @@ class CylinderDetector:
             return self._empty(scan.stamp_ns, counts)
 
         # --- circle fits and the geometric filters -------------------------------------------
-        offsets = _offsets(sizes)
+        offsets = offsets_of(sizes)
         owner = np.repeat(np.arange(k_count), sizes)
         last_of = offsets + sizes - 1
         fixed = cfg.known_radius_m is not None or cfg.radius_from_beam_width
@@ -661,7 +480,7 @@ class CylinderDetector:
         seen = np.abs(wrap_angles(angles[last_of] - angles[offsets])) + abs(inc)
         radius_var = np.zeros(k_count)
         if fixed:
-            mean_pt = _sums(pts, offsets) / sizes[:, None]
+            mean_pt = sums(pts, offsets) / sizes[:, None]
             norm = np.maximum(np.hypot(mean_pt[:, 0], mean_pt[:, 1]), 1e-12)
             half = np.minimum(0.5 * seen, 0.5 * math.pi)
             if cfg.known_radius_m is not None:
@@ -695,9 +514,9 @@ class CylinderDetector:
         ok_radius = ok_shape & (radii >= cfg.min_radius_m) & (radii <= cfg.max_radius_m)
         diff = pts - centers[owner]
         resid = np.hypot(diff[:, 0], diff[:, 1]) - radii[owner]
-        rmse = np.sqrt(_sums(resid * resid, offsets) / sizes)
+        rmse = np.sqrt(sums(resid * resid, offsets) / sizes)
         center_range = np.hypot(centers[:, 0], centers[:, 1])
-        mean_range = _sums(r, offsets) / sizes
+        mean_range = sums(r, offsets) / sizes
         ok_rmse = rmse <= cfg.max_fit_rmse_m
         ok_convex = (center_range > mean_range) & (center_range > radii)
         # a partial arc: the beam next to either end returns from something nearer (occluder)
