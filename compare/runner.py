@@ -75,34 +75,20 @@ def resolve(config: RunConfig, recording: Recording) -> RunConfig:
 def make_backends(config: RunConfig, recording: Recording) -> list[Backend]:
     """The configured back ends, each with its own association policy object, all starting at
     the recording's initial pose with the prior ``config.initial_std``."""
+    from twinslam.ekf.slam import EkfSlam
+    from twinslam.graph.slam import GraphSlam
+
     p0 = np.diag(np.square(np.asarray(config.initial_std, dtype=np.float64)))
     start = recording.initial_pose
+    slam = {"ekf": (EkfSlam, config.ekf), "graph": (GraphSlam, config.graph)}
     out: list[Backend] = []
     for name in config.backends:
         if name == "odometry":
             out.append(OdometryOnly(initial_pose=start, initial_cov=p0))
-        elif name == "ekf":
-            from twinslam.ekf.slam import EkfSlam
-
-            out.append(
-                EkfSlam(
-                    config.ekf,
-                    initial_pose=start,
-                    initial_cov=p0,
-                    policy=make_policy(config.association),
-                )
-            )
-        elif name == "graph":
-            from twinslam.graph.slam import GraphSlam
-
-            out.append(
-                GraphSlam(
-                    config.graph,
-                    initial_pose=start,
-                    initial_cov=p0,
-                    policy=make_policy(config.association),
-                )
-            )
+            continue
+        cls, options = slam[name]
+        policy = make_policy(config.association)
+        out.append(cls(options, initial_pose=start, initial_cov=p0, policy=policy))
     return out
 
 
