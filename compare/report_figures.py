@@ -63,6 +63,15 @@ def _legend(ax: Any) -> None:
         ax.legend(loc="best", fontsize=8)
 
 
+def _finish(ax: Any, xlabel: str, ylabel: str, title: str) -> None:
+    """Axis labels, title, legend and grid of one panel."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    _legend(ax)
+    ax.grid(True, alpha=0.3)
+
+
 def _present(evaluation: Evaluation) -> list[EstimatorEvaluation]:
     return [e for e in evaluation.estimators.values() if e.run is not None and e.run.ok]
 
@@ -112,13 +121,12 @@ def trajectories_figure(evaluation: Evaluation) -> Any:
         )
     _cylinders(evaluation, ax)
     ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_title(
-        f"Trajectories [m], map frame, as estimated (metrics: {evaluation.alignment.label})"
+    _finish(
+        ax,
+        "x [m]",
+        "y [m]",
+        f"Trajectories [m], map frame, as estimated (metrics: {evaluation.alignment.label})",
     )
-    _legend(ax)
-    ax.grid(True, alpha=0.3)
     return fig
 
 
@@ -155,13 +163,12 @@ def map_figure(evaluation: Evaluation) -> Any:
                 _ellipse(ax_err, err_mm, 1e6 * final.landmark_covs[i], colour)
                 ax_err.plot(err_mm[0], err_mm[1], "+", color=colour)
     ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_title(
-        f"Map [m], not aligned: final landmarks with {CONFIDENCE:.0%} ellipses, true cylinders"
+    _finish(
+        ax,
+        "x [m]",
+        "y [m]",
+        f"Map [m], not aligned: final landmarks with {CONFIDENCE:.0%} ellipses, true cylinders",
     )
-    _legend(ax)
-    ax.grid(True, alpha=0.3)
     if has_pairs:
         ax_err.axhline(0.0, color="black", lw=0.6)
         ax_err.axvline(0.0, color="black", lw=0.6)
@@ -238,13 +245,12 @@ def drift_figure(evaluation: Evaluation) -> Any | None:
             color=COLOURS.get(e.name, "gray"),
             label=LABELS.get(e.name, e.name),
         )
-    ax.set_xlabel("distance travelled (ground truth) [m]")
-    ax.set_ylabel("position error [m]")
-    ax.set_title(
-        f"Drift: position error against distance travelled [m], {evaluation.alignment.label}"
+    _finish(
+        ax,
+        "distance travelled (ground truth) [m]",
+        "position error [m]",
+        f"Drift: position error against distance travelled [m], {evaluation.alignment.label}",
     )
-    _legend(ax)
-    ax.grid(True, alpha=0.3)
     return fig
 
 
