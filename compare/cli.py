@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Final
 
 from twinslam.compare import __version__
-from twinslam.frontend.errors import ConfigError, InputError, TwinslamError
+from twinslam.frontend.errors import ConfigError, TwinslamError
 
 if TYPE_CHECKING:
     from twinslam.compare.config import RunConfig
@@ -97,6 +97,7 @@ def _parser() -> argparse.ArgumentParser:
         help="structural compass: heading updates from the walls in every scan (Manhattan world)",
     )
     run.add_argument("--export-bag", type=Path, help="also write a result bag (MCAP)")
+    _overwrite_option(run, "an existing --export-bag file")
     run.add_argument("--scan-topic", help="bag: LaserScan topic")
     run.add_argument("--odom-topic", help="bag: the nav_msgs/Odometry topic")
     run.add_argument("--robot-yaml", type=Path, help="bag: robot description YAML")
@@ -108,6 +109,7 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--duration", type=float, help="simulate only this many seconds")
     sim.add_argument("--out", type=Path, help="write the recording as a bag (e.g. run.mcap)")
     sim.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap")
+    _overwrite_option(sim, "an existing --out bag")
 
     info = sub.add_parser("bag-info", help="list a bag's topics and what the reader would use")
     info.add_argument("path", type=Path)
@@ -121,6 +123,10 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument("--seed", type=_seed, default=0)
     _progress_option(demo)
     return parser
+
+
+def _overwrite_option(p: argparse.ArgumentParser, what: str) -> None:
+    p.add_argument("--overwrite", action="store_true", help=f"replace {what}")
 
 
 def _progress_option(p: argparse.ArgumentParser) -> None:
@@ -168,12 +174,9 @@ def _check_conflicts(a: argparse.Namespace) -> None:
     if a.compass and a.mrclam is not None:
         raise ConfigError("--compass needs lidar scans, which an MR.CLAM dataset does not have")
     if a.export_bag is not None:
-        if a.export_bag.is_dir():
-            raise InputError(f"--export-bag {a.export_bag}: is a folder, expected a file name")
-        if a.export_bag.exists():
-            raise InputError(f"--export-bag {a.export_bag}: exists; remove it or choose another")
-        if not a.export_bag.resolve().parent.is_dir():
-            raise InputError(f"--export-bag {a.export_bag}: its folder does not exist")
+        from twinslam.compare.results import check_new_file
+
+        check_new_file(a.export_bag, "--export-bag", overwrite=a.overwrite)
         if a.robot == "all":
             raise ConfigError("--export-bag writes one run: give one --robot number")
 
@@ -266,8 +269,7 @@ def _summary(evaluation: Evaluation) -> str:
         if e["error"] == "not run":
             continue
         if e["error"]:
-            first = str(e["error"]).strip().splitlines()[0]
-            lines.append(f"{name:<12} failed: {first}")
+            lines.append(f"{name:<12} failed: {_shorten(str(e['error']))}")
             continue
         lines.append(
             f"{name:<12} {f(e['ate_rmse_m'], '.4f'):>13}"
@@ -286,6 +288,12 @@ def _summary(evaluation: Evaluation) -> str:
     return "\n".join(lines)
 
 
+def _shorten(text: str, width: int = 160) -> str:
+    """One line of at most ``width`` characters (metrics.json keeps the whole message)."""
+    line = " ".join(text.split())
+    return line if len(line) <= width else line[: width - 3] + "..."
+
+
 def _percent(e: dict[str, Any]) -> float | None:
     """Assignments to the right landmark in percent (``None`` without true identities)."""
     right = e["association"]["right_fraction"]
@@ -298,11 +306,19 @@ def _run_one(config: RunConfig, out: Path, a: argparse.Namespace) -> Evaluation:
     started = time.perf_counter()
     folder, evaluation = execute(config, out, progress=a.progress)
     if getattr(a, "export_bag", None) is not None:
-        _export(evaluation, a.export_bag)
+        _export(evaluation, a.export_bag, overwrite=a.overwrite)
     print(_summary(evaluation))
     for name, error in evaluation.run.failures.items():
-        first = error.strip().splitlines()[0] if error.strip() else error
-        print(f"twinslam: {name} failed and was dropped: {first}", file=sys.stderr)
+        print(f"twinslam: {name} failed and was dropped: {_shorten(error)}", file=sys.stderr)
+    for name, er in evaluation.run.estimators.items():
+        stops = int(er.diagnostics.get("jcbb_time_stops", 0))
+        if stops:
+            print(
+                f"twinslam: warning: {name}: {stops} joint search(es) cut short by the wall-clock "
+                "safety stop association.jcbb_max_time_s: this result depends on the machine's "
+                "speed",
+                file=sys.stderr,
+            )
     print(f"report: {folder.report.resolve()}  ({time.perf_counter() - started:.1f} s)")
     return evaluation
 
@@ -320,10 +336,10 @@ class BackendsFailed(TwinslamError):
     """Every SLAM back end of a run failed: the result folder is written, the exit code is 2."""
 
 
-def _export(evaluation: Evaluation, path: Path) -> None:
+def _export(evaluation: Evaluation, path: Path, *, overwrite: bool) -> None:
     from twinslam.compare.results import export_result_bag
 
-    export_result_bag(evaluation, path)
+    export_result_bag(evaluation, path, overwrite=overwrite)
     print(f"result bag: {path.resolve()}")
 
 
@@ -332,17 +348,19 @@ def cmd_run(a: argparse.Namespace) -> int:
 
     _check_conflicts(a)
     robots = _robots(a)
+    every_robot = a.robot == "all"  # one folder per robot and a summary, however many there are
     jobs: list[tuple[RunConfig, Path]] = []
     for robot in robots:
         config = _config_for(a, robot)
         out = a.out if a.out is not None else _default_out(config)
-        if len(robots) > 1:
+        if every_robot:
             out = out / f"robot{robot}" if a.out is not None else _default_out(config)
         check_output_folder(out)
         jobs.append((config, out))
-    evaluations = [(robot, _run_one(config, out, a)) for robot, (config, out) in zip(
-        robots, jobs, strict=True)]
-    if len(robots) > 1:
+    evaluations = [
+        (robot, _run_one(config, out, a)) for robot, (config, out) in zip(robots, jobs, strict=True)
+    ]
+    if every_robot:
         assert a.mrclam is not None
         where = a.out if a.out is not None else Path("results") / f"{a.mrclam.name}-all"
         _write_robot_summary(evaluations, where)
@@ -478,8 +496,10 @@ def cmd_simulate(a: argparse.Namespace) -> int:
 
     if a.duration is not None and not a.duration > 0:
         raise ConfigError(f"--duration must be positive, got {a.duration}")
-    if a.out is not None and a.out.is_dir():
-        raise InputError(f"--out {a.out}: is a folder, expected a bag file name (run.mcap)")
+    if a.out is not None:
+        from twinslam.compare.results import check_new_file
+
+        check_new_file(a.out, "--out", overwrite=a.overwrite)
     recording = simulate(a.world, a.seed, duration_s=a.duration)
     counts = Counter(type(s).__name__ for s in recording.samples)
     span_s = (recording.end_ns - recording.start_ns) / 1e9
@@ -488,7 +508,7 @@ def cmd_simulate(a: argparse.Namespace) -> int:
     if a.out is not None:
         from twinslam.compare.export import write_recording_bag
 
-        write_recording_bag(recording, a.out, storage=a.storage)
+        write_recording_bag(recording, a.out, storage=a.storage, overwrite=a.overwrite)
         print(f"bag: {a.out.resolve()}")
     return 0
 

@@ -20,6 +20,7 @@ the effective configuration, which :func:`load_config` reads back to the same ob
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -35,6 +36,7 @@ from twinslam.frontend.errors import ConfigError
 from twinslam.frontend.keyframes import KeyframeConfig
 from twinslam.frontend.lines import CompassConfig, LineConfig
 from twinslam.frontend.noise import RangeBearingNoise, VelocityNoise, WheelNoise
+from twinslam.frontend.plausibility import PlausibilityLimits
 from twinslam.graph.slam import GraphConfig
 from twinslam.sim.scenario import SimNoise
 
@@ -95,6 +97,10 @@ class SourceConfig:
             raise ConfigError(f"source.{missing[0]}: a {_NAMES[kind]} source needs it")
         if self.duration_s is not None:
             require_positive("source", duration_s=self.duration_s)
+        if self.world is not None:
+            from twinslam.sim.scenario import check_world
+
+            check_world(self.world)
         if self.robot is not None and self.robot < 1:
             raise ConfigError(f"source.robot must be >= 1, got {self.robot}")
 
@@ -145,7 +151,8 @@ class RunConfig:
     (Coughlan & Yuille, ICCV 1999); ``conditioning`` corrects a landmark sensor's range bias,
     windows its measurements and re-stamps late odometry (any source);
     ``max_rejected_updates`` is how many updates a back end may refuse (bad input it leaves
-    unchanged) before it is dropped from the run.
+    unchanged) before it is dropped from the run; ``limits`` are what a recording may hold to
+    count as physically possible (speeds, streams' time ranges), checked before the run.
     """
 
     source: SourceConfig = field(default_factory=lambda: SourceConfig(world="landmark_field"))
@@ -167,6 +174,7 @@ class RunConfig:
     lines: LineConfig = field(default_factory=LineConfig)
     conditioning: ConditioningConfig = field(default_factory=ConditioningConfig)
     max_rejected_updates: int = 10
+    limits: PlausibilityLimits = field(default_factory=PlausibilityLimits)
 
     def __post_init__(self) -> None:
         policy = self.association.policy
@@ -185,7 +193,18 @@ class RunConfig:
             raise ConfigError("shared_association needs both the 'ekf' and 'graph' back ends")
         x, y, theta = self.initial_std
         require_positive("initial_std", x=x, y=y, theta=theta)
+        if theta > math.pi:
+            raise ConfigError(
+                f"initial_std: theta = {theta} rad is more than pi: a heading prior that wide "
+                "is no Gaussian on the circle (use at most pi for an unknown heading)"
+            )
         require_nonnegative("run", record_period_s=self.record_period_s)
+        if self.sensor == "lidar" and self.noise.landmark is not None:
+            raise ConfigError(
+                "noise.landmark applies to a landmark sensor's ranges and bearings (sensor "
+                "'fake', a dataset's sensor); with sensor 'lidar' each cylinder's covariance "
+                "comes from its circle fit (detector options): remove noise.landmark"
+            )
         if self.max_rejected_updates < 0:
             raise ConfigError(f"max_rejected_updates must be >= 0, got {self.max_rejected_updates}")
 

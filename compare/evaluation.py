@@ -91,7 +91,9 @@ class Evaluation:
             **dict(self.labels),
             "shared_association": run.shared_association,
             "interrupted": run.interrupted,
-            "estimators": {name: _estimator_dict(e) for name, e in self.estimators.items()},
+            "estimators": {
+                name: _estimator_dict(e, run.start_ns) for name, e in self.estimators.items()
+            },
             "parity": _parity_dict(self.parity),
             "parity_batch": _parity_dict(self.parity_batch),
             "timing": {
@@ -126,8 +128,9 @@ def _clean(value: Any) -> Any:
     return value
 
 
-def _estimator_dict(e: EstimatorEvaluation) -> dict[str, Any]:
+def _estimator_dict(e: EstimatorEvaluation, start_ns: int) -> dict[str, Any]:
     t, m, c = e.trajectory, e.map, e.consistency
+    failed_ns = e.run.error_stamp_ns if e.run is not None else None
     drift = t.drift_fraction if t is not None else None
     return {
         "ate_rmse_m": t.ate_rmse_m if t else None,
@@ -170,9 +173,16 @@ def _estimator_dict(e: EstimatorEvaluation) -> dict[str, Any]:
             if e.run is not None and e.run.mixture_updates is not None
             else {}
         ),
+        **(
+            {"diagnostics": dict(e.run.diagnostics)}
+            if e.run is not None and e.run.diagnostics
+            else {}
+        ),
         "runtime_s": e.run.runtime_s if e.run is not None else None,
         "query_s": e.run.query_s if e.run is not None else None,
         "error": e.error,
+        # when the back end failed [s into the recording]; null: it did not, or at the end
+        "failed_at_s": None if failed_ns is None else (failed_ns - start_ns) / 1e9,
         **({"batch": dict(e.run.extra)} if e.run is not None and e.run.extra else {}),
     }
 

@@ -79,6 +79,8 @@ class RunResult:
     interrupted: bool
     notes: tuple[str, ...]
     metadata: Mapping[str, Any]
+    #: the recording's first stamp: times in reports count from it
+    start_ns: int = 0
 
     @property
     def failures(self) -> dict[str, str]:

@@ -59,9 +59,31 @@ def check_output_folder(out: Path) -> None:
             f"{out}: folder is not empty and holds no {RESULT_MARKER}; "
             "refusing to replace it (choose another --out)"
         )
-    parent = out.parent if str(out.parent) else Path(".")
-    if parent.exists() and not os.access(parent, os.W_OK):
-        raise InputError(f"{parent}: not writable")
+    check_writable(out)
+
+
+def check_writable(path: Path) -> None:
+    """Refuse (before any work) a ``path`` that cannot be created: its nearest existing
+    ancestor must be a folder this process may write into."""
+    ancestor = Path(os.path.abspath(path)).parent
+    while not ancestor.exists():
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise InputError(f"{path}: {ancestor} is not a folder")
+    if not os.access(ancestor, os.W_OK | os.X_OK):
+        raise InputError(f"{path}: {ancestor} is not writable")
+
+
+def check_new_file(path: Path, flag: str, *, overwrite: bool) -> None:
+    """Refuse (before any work) an output file ``path`` (given with ``flag``) that is a folder,
+    exists without ``overwrite``, or cannot be created."""
+    if path.is_dir():
+        raise InputError(f"{flag} {path}: is a folder, expected a file name")
+    if path.exists() and not overwrite:
+        raise InputError(f"{flag} {path}: exists; pass --overwrite to replace it")
+    if not Path(os.path.abspath(path)).parent.is_dir():
+        raise InputError(f"{flag} {path}: its folder does not exist")
+    check_writable(path)
 
 
 def write_result_folder(evaluation: Evaluation, out: Path, *, config_yaml: str) -> ResultFolder:

@@ -29,6 +29,7 @@ from twinslam.frontend.errors import SourceError
 from twinslam.frontend.lines import LineExtractor
 from twinslam.frontend.noise import RangeBearingNoise, VelocityNoise, WheelNoise
 from twinslam.frontend.pipeline import Detector, FrontEnd, noise_from_metadata
+from twinslam.frontend.plausibility import check_recording
 from twinslam.frontend.types import LandmarkSample, Recording, ScanSample
 
 if TYPE_CHECKING:
@@ -53,8 +54,12 @@ __all__ = [
 
 
 def load_recording(config: RunConfig) -> Recording:
-    """The recording ``config.source`` names, conditioned by ``config.conditioning``."""
-    return prepare(adapter(config).load(), config.conditioning)
+    """The recording ``config.source`` names, checked against ``config.limits``
+    (:func:`twinslam.frontend.plausibility.check_recording`, as the source recorded it) and
+    conditioned by ``config.conditioning``."""
+    recording = adapter(config).load()
+    check_recording(recording, config.limits)
+    return prepare(recording, config.conditioning)
 
 
 def resolve(config: RunConfig, recording: Recording) -> RunConfig:
@@ -64,10 +69,13 @@ def resolve(config: RunConfig, recording: Recording) -> RunConfig:
     reproduces the run without the recording's metadata."""
     md = recording.metadata
     noise = config.noise
+    measured = config.sensor != "lidar"  # a lidar cylinder's covariance comes from its fit
     chosen = {
         "wheel": noise_from_metadata(md, "wheel_noise", WheelNoise, noise.wheel),
         "velocity": noise_from_metadata(md, "velocity_noise", VelocityNoise, noise.velocity),
-        "landmark": noise_from_metadata(md, "landmark_noise", RangeBearingNoise, noise.landmark),
+        "landmark": noise_from_metadata(md, "landmark_noise", RangeBearingNoise, noise.landmark)
+        if measured
+        else None,
     }
     return dataclasses.replace(config, noise=dataclasses.replace(noise, **chosen))
 
@@ -127,7 +135,11 @@ def run_config(
     ``config`` is resolved against the recording first (:func:`resolve`); pass a resolved
     configuration and the recording it was resolved with to reproduce a run exactly.
     """
-    rec = recording if recording is not None else load_recording(config)
+    if recording is None:
+        rec = load_recording(config)
+    else:
+        rec = recording
+        check_recording(rec, config.limits)
     config = resolve(config, rec)
     frontend = make_frontend(config, rec)
     backends = make_backends(config, rec)

@@ -134,7 +134,7 @@ class _Slot:
         )
 
     def fail(self, exc: BaseException, stamp_ns: int | None) -> None:
-        self.error = f"{type(exc).__name__}: {exc}"
+        self.error = f"{type(exc).__name__}: {' '.join(str(exc).split())}"  # one line
         self.error_stamp_ns = stamp_ns
         where = "" if stamp_ns is None else f" at t={seconds(stamp_ns - self.origin_ns):.3f} s"
         log.error("back end %s failed%s and was dropped: %s", self.name, where, self.error)
@@ -186,7 +186,7 @@ class _Slot:
             solution = self.backend.batch()
         except Exception as exc:
             elapsed = time.perf_counter() - t0
-            message = f"{type(exc).__name__}: {exc}"
+            message = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
             log.error("batch smoother of %s failed: %s", self.name, message)
             return EstimatorRun(name, (), None, (), (), elapsed, 0.0, message)
         elapsed = time.perf_counter() - t0
@@ -473,5 +473,6 @@ def run(
         interrupted=interrupted,
         notes=tuple(notes),
         metadata=dict(recording.metadata),
+        start_ns=recording.start_ns,
     )
 

@@ -48,6 +48,7 @@ from twinslam.ekf.iterated import IteratedUpdate
 from twinslam.ekf.linearisation import make_linearisation
 from twinslam.ekf.mixture import AmbiguousUpdate, MixtureUpdate, RejectAmbiguous
 from twinslam.frontend.association import AssociationPolicy, LandmarkBelief
+from twinslam.frontend.backend import diagnostics_of
 from twinslam.frontend.checks import require_finite, require_positive
 from twinslam.frontend.lines import HeadingObservation
 from twinslam.frontend.se2 import Pose2, wrap_angle
@@ -146,8 +147,9 @@ class EkfSlam:
         return int(self._ambiguous.diagnostics().get("mixture_updates", 0))
 
     def diagnostics(self) -> Mapping[str, float]:
-        """``{"mixture_updates": n}`` when the mixture update is on, else ``{}``."""
-        return dict(self._ambiguous.diagnostics())
+        """``{"mixture_updates": n}`` when the mixture update is on, and the association
+        policy's own counts (e.g. the joint searches cut short)."""
+        return {**self._ambiguous.diagnostics(), **diagnostics_of(self._policy)}
 
     @property
     def dim(self) -> int:

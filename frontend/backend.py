@@ -85,3 +85,8 @@ class Diagnostics(Protocol):
     """A back end that counts things worth reporting (for example updates of a variant)."""
 
     def diagnostics(self) -> Mapping[str, float]: ...
+
+
+def diagnostics_of(part: object) -> dict[str, float]:
+    """``part``'s diagnostics (a back end's or an association policy's), ``{}`` without any."""
+    return dict(part.diagnostics()) if isinstance(part, Diagnostics) else {}

@@ -45,6 +45,7 @@ import numpy as np
 from gtsam.symbol_shorthand import L, X
 
 from twinslam.frontend.association import Association, AssociationPolicy, LandmarkBelief
+from twinslam.frontend.backend import diagnostics_of
 from twinslam.frontend.checks import check_covariance, require_finite, require_positive
 from twinslam.frontend.lines import HeadingObservation
 from twinslam.frontend.se2 import Pose2, wrap_angle
@@ -369,6 +370,10 @@ class GraphSlam:
     @property
     def keyframe_count(self) -> int:
         return len(self._stamps)
+
+    def diagnostics(self) -> dict[str, float]:
+        """The association policy's own counts (e.g. the joint searches cut short)."""
+        return diagnostics_of(self._policy)
 
     @property
     def landmark_count(self) -> int:

@@ -126,6 +126,17 @@ class Cylinders:
             if not (math.isfinite(x) and math.isfinite(y)):
                 raise ConfigError(f"cylinder {i} (id {ids[i]}) has a non-finite centre")
             _positive("", **{f"radius_m[{i}]": r})
+        if n > 1:
+            centres, sizes = self.centers(), np.array(radii, dtype=np.float64)
+            gap = np.hypot(*(centres[:, None, :] - centres[None, :, :]).transpose(2, 0, 1))
+            gap -= sizes[:, None] + sizes[None, :]
+            gap[np.tril_indices(n)] = np.inf
+            if np.any(gap < 0):
+                i, j = (int(k) for k in np.unravel_index(int(np.argmin(gap)), gap.shape))
+                raise ConfigError(
+                    f"cylinder {j} (id {ids[j]}) at ({self.x_m[j]}, {self.y_m[j]}) overlaps "
+                    f"cylinder {i} (id {ids[i]}) at ({self.x_m[i]}, {self.y_m[i]})"
+                )
 
     def __len__(self) -> int:
         return len(self.x_m)
@@ -507,6 +518,22 @@ def scenario_from_parameters(params: dict[str, object], source: str) -> Scenario
         return build(Scenario, params)
     except ConfigError as exc:
         raise ConfigError(f"{source}: {exc}") from exc
+
+
+def check_world(name_or_path: str) -> None:
+    """Raise the ConfigError :func:`load_scenario` would for a world that does not exist (a
+    name that is neither a shipped world nor a file, or a path that is not a file), without
+    reading it."""
+    if _looks_like_path(name_or_path):
+        if not Path(name_or_path).is_file():
+            raise ConfigError(f"world {name_or_path}: no such scenario file")
+        return
+    shipped = resources.files("twinslam.sim").joinpath("worlds", f"{name_or_path}.yaml")
+    if not shipped.is_file() and not Path(name_or_path).is_file():
+        raise ConfigError(
+            f"unknown world '{name_or_path}' (shipped worlds: "
+            f"{', '.join(shipped_worlds())}; or give the path of a .yaml scenario file)"
+        )
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:

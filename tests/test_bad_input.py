@@ -109,12 +109,16 @@ def test_a_run_whose_slam_back_ends_all_failed_exits_2_and_keeps_its_report(
     assert calls["n"] == 2  # each back end failed on its first update and was dropped
     assert "every SLAM back end failed (ekf, graph)" in err
     assert "Traceback" not in err
-    # the failure is one line in the table, not the exception's whole text
-    assert "ekf          failed: RuntimeError: injected failure" in stdout
-    assert "second line" not in stdout
+    # the failure is one line in the table, the exception's lines joined
+    line = "ekf          failed: RuntimeError: injected failure second line of a long GTSAM"
+    assert line in stdout
     metrics = json.loads((out / "metrics.json").read_text(encoding="utf-8"))
-    assert metrics["estimators"]["ekf"]["error"].startswith("RuntimeError: injected failure")
+    ekf = metrics["estimators"]["ekf"]
+    assert ekf["error"] == "RuntimeError: injected failure second line of a long GTSAM message"
+    assert ekf["failed_at_s"] is not None
+    assert 0.0 <= ekf["failed_at_s"] <= 5.0
     assert metrics["estimators"]["odometry"]["error"] is None
+    assert metrics["estimators"]["odometry"]["failed_at_s"] is None
 
 
 def test_an_existing_bag_is_not_replaced_and_the_message_says_what_to_do(

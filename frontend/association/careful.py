@@ -157,6 +157,11 @@ class TentativePolicy:
             out[idx[worst]] = Association(a.index, Decision.REJECTED, None, a.distance)
         return out
 
+    def diagnostics(self) -> dict[str, float]:
+        """The wrapped policy's diagnostics (e.g. the joint searches' stops), if it has any."""
+        inner = getattr(self.inner, "diagnostics", None)
+        return dict(inner()) if callable(inner) else {}
+
     def associate(self, observations: Observations, belief: LandmarkBelief) -> list[Association]:
         chosen = self.inner.associate(observations, belief)
         stamp = observations.stamp_ns

@@ -131,8 +131,12 @@ class AssociationConfig:
     - ``jcbb_confidence``: the joint compatibility gate of ``jcbb`` is
       ``chi2.ppf(jcbb_confidence, 2 n)`` for ``n`` pairings; individual compatibility
       (``d2 < match_gate_d2``) pre-gates the candidates.
-    - ``jcbb_max_nodes`` / ``jcbb_max_time_s``: the search stops after this many nodes or this
-      much wall time and returns the best hypothesis found so far.
+    - ``jcbb_max_nodes``: the search stops after this many nodes and returns the best
+      hypothesis found so far (a count of work: the same configuration gives the same decisions
+      on any machine, however loaded).
+    - ``jcbb_max_time_s`` (``None``: off): a wall-clock safety stop for the search; a search it
+      cuts short is counted (``jcbb_time_stops`` in the back end's diagnostics in
+      ``metrics.json``), and such a run depends on the machine's speed.
     - ``jcbb_ambiguity_margin_d2`` / ``jcbb_ambiguity_radius_m``: above 0, a pairing of
       ``jcbb``'s best hypothesis is dropped when another hypothesis with as many pairings,
       jointly compatible and within this much joint ``D2`` of the best, pairs that observation
@@ -153,7 +157,7 @@ class AssociationConfig:
     known_gate_d2: float | None = None
     jcbb_confidence: float = 0.999
     jcbb_max_nodes: int = 20_000
-    jcbb_max_time_s: float = 0.05
+    jcbb_max_time_s: float | None = None
     jcbb_ambiguity_margin_d2: float = 0.0
     jcbb_ambiguity_radius_m: float = 0.0
     jcbb_unpaired_cost_d2: float = math.inf
@@ -168,8 +172,9 @@ class AssociationConfig:
             nearest_max_distance_m=self.nearest_max_distance_m,
             match_gate_d2=self.match_gate_d2,
             new_gate_d2=self.new_gate_d2,
-            jcbb_max_time_s=self.jcbb_max_time_s,
         )
+        if self.jcbb_max_time_s is not None:
+            require_positive("AssociationConfig", jcbb_max_time_s=self.jcbb_max_time_s)
         if self.known_gate_d2 is not None:
             require_positive("AssociationConfig", known_gate_d2=self.known_gate_d2)
         if self.new_gate_d2 < self.match_gate_d2:

@@ -40,8 +40,10 @@ class JcbbPolicy:
     first), each one paired with an individually compatible landmark (``d2 < match_gate_d2``,
     nearest first) or left unpaired; a branch is cut when it cannot reach the best number of
     pairings found so far.  The best hypothesis has the most pairings and, among those, the
-    least ``D2``.  The search stops after ``jcbb_max_nodes`` nodes or ``jcbb_max_time_s`` seconds
-    (then it returns the best so far and logs that it was cut short).
+    least ``D2``.  The search stops after ``jcbb_max_nodes`` nodes (a count of work, so that a run
+    is reproducible from its configuration on any machine) or, if set, after the wall-clock
+    safety stop ``jcbb_max_time_s``; then it returns the best hypothesis so far, and
+    :meth:`diagnostics` counts the searches each limit cut short.
 
     Unpaired observations: ``NEW`` when ``d2 > new_gate_d2`` for every landmark, otherwise
     ``REJECTED``.  ``distance`` of a match is its individual ``d2``.
@@ -84,6 +86,18 @@ class JcbbPolicy:
         self.last_nodes = 0
         #: observations whose pairing the last call dropped as ambiguous
         self.last_ambiguous: tuple[int, ...] = ()
+        self._searches = 0
+        self._node_stops = 0
+        self._time_stops = 0
+
+    def diagnostics(self) -> dict[str, float]:
+        """Joint searches run, and those the node budget or the wall-clock safety stop cut
+        short (a run with ``jcbb_time_stops`` above 0 is not reproducible from its config)."""
+        return {
+            "jcbb_searches": self._searches,
+            "jcbb_node_stops": self._node_stops,
+            "jcbb_time_stops": self._time_stops,
+        }
 
     def associate(self, observations: Observations, belief: LandmarkBelief) -> list[Association]:
         trivial = gates.trivial(observations, belief)
@@ -151,8 +165,9 @@ class JcbbPolicy:
         slot = {j: t for t, j in enumerate(union)}
         joint_gates = gates.joint_gates(self.config.jcbb_confidence, len(pairable))
         n_levels = len(pairable)
-        deadline = time.monotonic() + self.config.jcbb_max_time_s
-        state = {"nodes": 0, "stopped": False}
+        limit_s = self.config.jcbb_max_time_s
+        deadline = math.inf if limit_s is None else time.monotonic() + limit_s
+        state = {"nodes": 0, "stopped": False, "timed_out": False}
         best_pairs: list[tuple[int, int]] = []
         best_d2 = math.inf
         margin = self.config.jcbb_ambiguity_margin_d2
@@ -238,8 +253,11 @@ class JcbbPolicy:
                 jj = int(j)
                 if jj in used or (not priced and len(pairs) + remaining < len(best_pairs)):
                     continue
-                if state["nodes"] >= max_nodes or time.monotonic() > deadline:
+                if state["nodes"] >= max_nodes:
                     state["stopped"] = True
+                    return
+                if limit_s is not None and time.monotonic() > deadline:
+                    state["stopped"] = state["timed_out"] = True
                     return
                 state["nodes"] += 1
                 grown = extend(pairs, chol, white, i, jj)
@@ -259,6 +277,11 @@ class JcbbPolicy:
 
         visit(0, [], frozenset(), 0.0, empty, np.zeros(0))
         self.last_nodes = int(state["nodes"])
+        self._searches += 1
+        if state["timed_out"]:
+            self._time_stops += 1
+        elif state["stopped"]:
+            self._node_stops += 1
         if state["stopped"]:
             log.debug(
                 "jcbb stopped after %d nodes; best hypothesis so far has %d pairings",

@@ -91,7 +91,8 @@ _GROUNDTRUTH = ("time [s]", "x [m]", "y [m]", "orientation [rad]")
 _LANDMARKS = ("subject #", "x [m]", "y [m]", "x std-dev [m]", "y std-dev [m]")
 _BARCODES = ("subject #", "barcode #")
 
-_ROBOT_FILE = re.compile(r"^Robot(\d+)_Odometry\.dat$")
+_ROBOT_KINDS = ("Odometry", "Measurement", "Groundtruth")
+_ROBOT_FILE = re.compile(r"^Robot(\d+)_(?:Odometry|Measurement|Groundtruth)\.dat$")
 
 
 @dataclass(frozen=True, slots=True)
@@ -180,7 +181,7 @@ def _read_table(
     if not finite.all():
         row, col = np.argwhere(~finite)[0]
         raise SourceError(
-            f"{path}: line {table.line_of(int(row))}: {names[col]!r} is {values[row, col]!r}, "
+            f"{path}: line {table.line_of(int(row))}: {names[col]!r} is {float(values[row, col])}, "
             "expected a finite number"
         )
     for col in integer_columns:
@@ -188,7 +189,7 @@ def _read_table(
         if bad.size:
             row = int(bad[0])
             raise SourceError(
-                f"{path}: line {table.line_of(row)}: {names[col]!r} is {values[row, col]!r}, "
+                f"{path}: line {table.line_of(row)}: {names[col]!r} is {float(values[row, col])}, "
                 "expected an integer"
             )
     if monotonic_column is not None:
@@ -208,21 +209,23 @@ def _robot_path(directory: Path, robot: int, kind: str) -> Path:
 
 
 def mrclam_robots(directory: Path | str) -> list[int]:
-    """The robot numbers with odometry, measurement and ground-truth files in ``directory``."""
+    """The robot numbers of ``directory``: every robot with any ``RobotN_*.dat`` file, each of
+    which must have all three (odometry, measurement, ground truth), or a SourceError names the
+    file that is missing (a robot is never dropped silently)."""
     d = Path(directory)
     if not d.is_dir():
         raise SourceError(f"{d}: not a directory (expected an MR.CLAM dataset folder)")
-    robots = []
-    for entry in d.iterdir():
-        m = _ROBOT_FILE.match(entry.name)
-        if m is None:
-            continue
-        n = int(m.group(1))
-        if all(_robot_path(d, n, k).is_file() for k in ("Measurement", "Groundtruth")):
-            robots.append(n)
+    robots = sorted(
+        {int(m.group(1)) for entry in d.iterdir() if (m := _ROBOT_FILE.match(entry.name))}
+    )
     if not robots:
         raise SourceError(f"{d}: no RobotN_Odometry/Measurement/Groundtruth.dat files")
-    return sorted(robots)
+    for n in robots:
+        for kind in _ROBOT_KINDS:
+            path = _robot_path(d, n, kind)
+            if not path.is_file():
+                raise SourceError(f"{path}: no such file (robot {n} has other files)")
+    return robots
 
 
 def read_barcodes(directory: Path | str) -> dict[int, int]:
@@ -287,9 +290,11 @@ def read_mrclam(directory: Path | str, robot: int) -> Recording:
     odo_ns = _stamps_ns(odo.values[:, 0])
     first = int(np.searchsorted(odo_ns, start_ns, side="left"))
     odo_dropped = first
+    odo_lines = odo.lines[first:]
     if first > 0 and (first == len(odo_ns) or odo_ns[first] > start_ns):
         v, w = odo.values[first - 1, 1:3]
         samples.append((start_ns, 0, VelocitySample(start_ns, float(v), float(w))))
+        odo_lines = odo.lines[first - 1 :]
     for stamp, (v, w) in zip(
         odo_ns[first:].tolist(), odo.values[first:, 1:3].tolist(), strict=True
     ):
@@ -310,9 +315,11 @@ def read_mrclam(directory: Path | str, robot: int) -> Recording:
     gaps = np.diff(meas_ns[kept_idx])
     groups = np.split(kept_idx, np.flatnonzero(gaps > FRAME_TOLERANCE_NS) + 1)
     n_landmark_samples = 0
+    meas_lines: list[int] = []
     for g in groups:
         if g.size == 0:
             continue
+        meas_lines.append(meas.line_of(int(g[0])))
         stamp = int(meas_ns[g[0]])
         sample = LandmarkSample(
             stamp,
@@ -378,6 +385,12 @@ def read_mrclam(directory: Path | str, robot: int) -> Recording:
         "unknown_barcodes": unknown_codes,
         "counts": counts,
         "warnings": warnings,
+        # the file and line of each sample, in the order of ``Recording.of_type``
+        "origins": {
+            "VelocitySample": (str(odo.path), tuple(odo_lines.tolist())),
+            "LandmarkSample": (str(meas.path), tuple(meas_lines)),
+            "TruthSample": (str(gt.path), tuple(gt.lines.tolist())),
+        },
     }
     x0, y0, th0 = gt.values[0, 1:4]
     return Recording(

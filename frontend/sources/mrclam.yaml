@@ -49,8 +49,6 @@ twinslam:
       # beyond d2 = 25 of every mapped one
       new_gate_d2: 25.0
       jcbb_confidence: 0.999
-      # JCBB is bounded by its node count; the wall-clock bound is set out of reach
-      jcbb_max_time_s: 10.0
       jcbb_ambiguity_margin_d2: 4.0
       jcbb_ambiguity_radius_m: 0.5
       jcbb_unpaired_cost_d2: 16.0
