@@ -38,7 +38,7 @@ from typing import Any
 
 from twinslam.compare.outcome import EstimatorRun, RunResult
 from twinslam.frontend.backend import Backend, Diagnostics, HeadingUpdates, Smoother
-from twinslam.frontend.errors import ConfigError, TwinslamError
+from twinslam.frontend.errors import BrokenError, ConfigError, TwinslamError
 from twinslam.frontend.keyframes import KeyframeConfig, Keyframer
 from twinslam.frontend.lines import CompassConfig, LineSegment, StructuralCompass
 from twinslam.frontend.pipeline import FrontEnd
@@ -140,8 +140,9 @@ class _Slot:
         log.error("back end %s failed%s and was dropped: %s", self.name, where, self.error)
 
     def refused(self, exc: TwinslamError, stamp_ns: int, limit: int) -> None:
-        """A refused update: noted, and the back end dropped after ``limit`` of them."""
-        if len(self.rejected) < limit:
+        """A refused update: noted, and the back end dropped after ``limit`` of them (at once
+        when the back end says it cannot go on, :class:`BrokenError`)."""
+        if len(self.rejected) < limit and not isinstance(exc, BrokenError):
             self.reject(exc, stamp_ns)
         else:
             self.fail(exc, stamp_ns)

@@ -22,3 +22,8 @@ class InputError(TwinslamError):
 
 class SourceError(TwinslamError):
     """A bag, dataset or recording cannot be read (names the file and the problem)."""
+
+
+class BrokenError(TwinslamError):
+    """A part cannot go on (its state is lost): the run drops it at once instead of counting
+    a refused update.  Raised together with the part's own subclass."""

@@ -13,7 +13,7 @@ from __future__ import annotations
 import re
 from collections.abc import Mapping
 
-from twinslam.frontend.errors import TwinslamError
+from twinslam.frontend.errors import BrokenError, TwinslamError
 
 
 class GraphError(TwinslamError):
@@ -26,6 +26,11 @@ class GraphInputError(GraphError):
 
 class GraphSolveError(GraphError):
     """GTSAM could not solve the graph with the new factors; they were dropped."""
+
+
+class GraphBrokenError(GraphSolveError, BrokenError):
+    """GTSAM could not solve the graph, nor rebuild it from the factors kept before: the
+    graph cannot go on."""
 
 
 _SYMBOL = re.compile(r"Symbol: ([a-zA-Z])(\d+)")

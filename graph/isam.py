@@ -17,7 +17,12 @@ import gtsam
 
 from twinslam.graph.batch import lm_params
 from twinslam.graph.config import GraphConfig
-from twinslam.graph.errors import GraphInputError, GraphSolveError, describe_gtsam_error
+from twinslam.graph.errors import (
+    GraphBrokenError,
+    GraphInputError,
+    GraphSolveError,
+    describe_gtsam_error,
+)
 
 log = logging.getLogger(__name__)
 
@@ -55,7 +60,13 @@ class KeptIsam2:
         except RuntimeError as exc:
             message = describe_gtsam_error(exc, landmark_ids)
             log.warning("iSAM2 update failed (%s); rebuilding from the kept graph", message)
-            self._rebuild()
+            try:
+                self._rebuild()
+            except RuntimeError as again:
+                raise GraphBrokenError(
+                    f"GTSAM rejected the update ({message}) and rebuilding from the kept graph "
+                    f"failed too ({describe_gtsam_error(again, landmark_ids)})"
+                ) from again
             raise GraphSolveError(
                 f"GTSAM rejected the update ({message}); the new factors were dropped and the "
                 "graph is as before"

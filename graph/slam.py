@@ -63,7 +63,12 @@ from twinslam.frontend.types import (
 from twinslam.graph.batch import GraphBatchSolution, HeldRecord, smooth
 from twinslam.graph.belief import PreGate, candidate_belief, matched_outcome
 from twinslam.graph.config import GraphConfig, RobustKernel
-from twinslam.graph.errors import GraphInputError, GraphSolveError, describe_gtsam_error
+from twinslam.graph.errors import (
+    GraphBrokenError,
+    GraphInputError,
+    GraphSolveError,
+    describe_gtsam_error,
+)
 from twinslam.graph.isam import KeptIsam2
 from twinslam.graph.keyframes import KeyframePolicy, PendingOdometry, check_step
 from twinslam.graph.noise import (
@@ -501,9 +506,9 @@ class GraphSlam:
         names.update(enumerate(self._landmark_ids))
         try:
             self._kept.update(graph, values, names)
-        except GraphSolveError:
+        except GraphSolveError as exc:
             self._version += 1
-            if self._kept.graph.size() > 0:
+            if self._kept.graph.size() > 0 and not isinstance(exc, GraphBrokenError):
                 self._latest = from_gtsam(self._isam.calculateEstimatePose2(self._last_key()))
             raise
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -205,3 +206,82 @@ def test_the_result_folder_follows_the_umask(
     finally:
         os.umask(old)
     assert stat.S_IMODE((tmp_path / "out").stat().st_mode) == 0o755
+
+
+# --------------------------------------------------------------------------------------------
+# fault injection: one back end breaks mid-run, the others finish
+# --------------------------------------------------------------------------------------------
+
+_GTSAM_TEXT = (
+    "\nIndeterminant linear system detected while working near variable\n"
+    "7782220156096217090 (Symbol: l2).\n\nThus, the linear system is not positive definite ..."
+)
+
+
+def _faulty_run(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> tuple[str, dict[str, Any]]:
+    path = _config(
+        tmp_path,
+        "    source: {world: landmark_field, duration_s: 20}\n    max_rejected_updates: 0\n",
+    )
+    out = tmp_path / "out"
+    code, stdout, err = _run(["run", "--config", str(path), "--out", str(out), "--no-progress"],
+                             capsys)
+    assert code == 0, err  # one SLAM back end is left: the run stands
+    assert "Traceback" not in err
+    return stdout, json.loads((out / "metrics.json").read_text(encoding="utf-8"))
+
+
+def test_gtsam_failing_mid_run_drops_the_graph_and_the_ekf_finishes(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import gtsam
+
+    class FailingIsam2(gtsam.ISAM2):
+        updates = 0
+
+        def update(self, *args: Any) -> Any:
+            FailingIsam2.updates += 1
+            if FailingIsam2.updates > 40:
+                raise RuntimeError(_GTSAM_TEXT)
+            return super().update(*args)
+
+    monkeypatch.setattr(gtsam, "ISAM2", FailingIsam2)
+    stdout, metrics = _faulty_run(tmp_path, capsys)
+    graph, ekf = metrics["estimators"]["graph"], metrics["estimators"]["ekf"]
+    assert "indeterminant system near landmark id" in graph["error"]
+    assert "\n" not in graph["error"]
+    assert 0.0 < graph["failed_at_s"] < 20.0
+    row = next(line for line in stdout.splitlines() if line.startswith("graph "))
+    assert "failed: GraphBrokenError" in row
+    assert ekf["error"] is None
+    assert ekf["ate_rmse_m"] is not None
+    assert ekf["failed_at_s"] is None
+
+
+def test_a_non_positive_definite_innovation_drops_the_ekf_and_the_graph_finishes(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import numpy as np
+
+    from twinslam.ekf.slam import EkfSlam
+
+    original = EkfSlam.predict
+    calls = {"n": 0}
+
+    def breaking(self: EkfSlam, step: Any) -> None:
+        original(self, step)
+        calls["n"] += 1
+        if calls["n"] == 100:  # the robot block's covariance breaks down (negative definite)
+            self._state._p[:3, :3] = -np.eye(3)
+
+    monkeypatch.setattr(EkfSlam, "predict", breaking)
+    stdout, metrics = _faulty_run(tmp_path, capsys)
+    graph, ekf = metrics["estimators"]["graph"], metrics["estimators"]["ekf"]
+    assert ekf["error"] is not None
+    assert "positive" in ekf["error"]
+    assert "\n" not in ekf["error"]
+    assert 0.0 < ekf["failed_at_s"] < 20.0
+    row = next(line for line in stdout.splitlines() if line.startswith("ekf "))
+    assert "failed:" in row
+    assert graph["error"] is None
+    assert graph["ate_rmse_m"] is not None

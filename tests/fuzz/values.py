@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from hypothesis import HealthCheck, settings
+from hypothesis import HealthCheck, Phase, settings
 from hypothesis import strategies as st
 
 #: values a hostile user types into a field: signs, zero, non-finite, huge, wrong types
@@ -29,7 +29,11 @@ def leaves(tree: Any, prefix: tuple[str, ...] = ()) -> list[tuple[str, ...]]:
 
 def cases(n: int) -> settings:
     """Hypothesis settings for ``n`` generated cases of a CLI-level test (no deadline: a case
-    runs the program; ``tmp_path`` is shared by a test's cases, each of which rewrites it)."""
+    runs the program; ``tmp_path`` is shared by a test's cases, each of which rewrites it; no
+    shrinking: a failing case is reported as generated, since shrinking reruns the program)."""
     return settings(
-        max_examples=n, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+        max_examples=n,
+        deadline=None,
+        suppress_health_check=[HealthCheck.function_scoped_fixture],
+        phases=[Phase.explicit, Phase.reuse, Phase.generate],
     )
