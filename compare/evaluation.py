@@ -147,6 +147,8 @@ def _estimator_dict(e: EstimatorEvaluation, start_ns: int) -> dict[str, Any]:
             "estimated": m.estimated if m else None,
             "true": m.true if m and m.true else None,
             "rmse_m": m.rmse_m if m else None,
+            # the rigid fit (x, y, theta) laid on a map built in its own frame, else null
+            "rigid_fit": list(m.fit) if m and m.fit else None,
             "matched": m.matched if m and m.true else None,
             "duplicates": m.duplicates if m and m.true else None,
             "spurious": m.spurious if m and m.true else None,
@@ -206,6 +208,23 @@ def _parity_dict(p: Parity | None) -> dict[str, Any]:
     return out
 
 
+def _fit_pairs(
+    run: RunResult, er: EstimatorRun, scores: AssociationScores | None
+) -> list[tuple[int, int]]:
+    """Without robot ground truth the map is in the run's own frame: the pairs ``(estimated
+    index, true index)`` its rigid fit uses, each mapped landmark with the true landmark that
+    owns most of its observations (by the observations' true identities)."""
+    true = run.true_landmarks
+    if run.truth or true is None or scores is None or er.final is None:
+        return []
+    true_index = {int(t): k for k, t in enumerate(true.ids)}
+    return [
+        (i, true_index[owner])
+        for i, lid in enumerate(er.final.landmark_ids.tolist())
+        if (owner := scores.owners.get(int(lid))) is not None and owner in true_index
+    ]
+
+
 def evaluate(
     run: RunResult,
     *,
@@ -233,6 +252,7 @@ def evaluate(
         online_points = [TrajectoryPoint(e.stamp_ns, e.pose, e.pose_cov) for e in er.online]
         online = trajectory_errors(run.truth, online_points, max_time_diff_s=max_time_diff_s)
         landmarks = er.final.landmarks if er.final is not None else np.zeros((0, 2))
+        scores = association_scores(er.associations)
         nis = nis_series(er.reports)
         decides = any(r.outcomes for r in er.reports)  # dead reckoning decides nothing
         decisions = (
@@ -242,13 +262,18 @@ def evaluate(
             name=name,
             run=er,
             trajectory=traj,
-            map=map_errors(landmarks, run.true_landmarks, gate_m=landmark_gate_m),
+            map=map_errors(
+                landmarks,
+                run.true_landmarks,
+                gate_m=landmark_gate_m,
+                fit_pairs=_fit_pairs(run, er, scores),
+            ),
             consistency=consistency(traj.nees if traj else None, nis),
             nis=nis,
             decisions=decisions,
             online=online,
             note=note,
-            association=association_scores(er.associations),
+            association=scores,
         )
 
     def _parity(a: str, b: str) -> Parity | None:

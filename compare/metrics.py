@@ -318,13 +318,47 @@ class MapErrors:
     missed: int
     gate_m: float
     pairs: tuple[tuple[int, int], ...]
+    #: the rigid 2-D transform ``(x, y, theta)`` laid on the estimate before matching (a run
+    #: without robot ground truth, whose map is in its own start frame), else ``None``
+    fit: tuple[float, float, float] | None = None
+
+
+def rigid_fit_2d(source: FloatArray, target: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The rotation ``R`` (2 x 2, det +1) and translation ``t`` of least squares
+    ``|R source_i + t - target_i|^2`` (Umeyama, IEEE PAMI 13(4), 1991, without scale).
+
+    Written here because the libraries' fits do not keep a planar fit proper: scipy's
+    ``orthogonal_procrustes`` may return a reflection, and a 3-D fit of points in a plane (evo's
+    ``umeyama_alignment``) may return a half turn about an in-plane axis, a mirror in 2-D."""
+    src = np.asarray(source, dtype=np.float64).reshape(-1, 2)
+    dst = np.asarray(target, dtype=np.float64).reshape(-1, 2)
+    mu_s, mu_d = src.mean(axis=0), dst.mean(axis=0)
+    u, _, vt = np.linalg.svd((dst - mu_d).T @ (src - mu_s))
+    d = np.diag([1.0, np.sign(np.linalg.det(u @ vt)) or 1.0])
+    rot: FloatArray = u @ d @ vt
+    shift: FloatArray = mu_d - rot @ mu_s
+    return rot, shift
 
 
 def map_errors(
-    estimated: FloatArray, true_landmarks: TrueLandmarks | None, *, gate_m: float = 0.3
+    estimated: FloatArray,
+    true_landmarks: TrueLandmarks | None,
+    *,
+    gate_m: float = 0.3,
+    fit_pairs: Sequence[tuple[int, int]] = (),
 ) -> MapErrors:
-    """Hungarian matching of ``estimated`` ``(m, 2)`` to the true map with a distance gate."""
+    """Hungarian matching of ``estimated`` ``(m, 2)`` to the true map with a distance gate.
+
+    With ``fit_pairs`` (``(estimated index, true index)``, at least two), the estimate is first
+    moved by the rigid 2-D fit of those pairs (:func:`rigid_fit_2d`): the score of a map built
+    in its own frame, for a run without robot ground truth."""
     est = np.asarray(estimated, dtype=np.float64).reshape(-1, 2)
+    fit: tuple[float, float, float] | None = None
+    if true_landmarks is not None and len(fit_pairs) >= 2:
+        i, j = (np.array(k, dtype=np.int64) for k in zip(*fit_pairs, strict=True))
+        rot, shift = rigid_fit_2d(est[i], np.asarray(true_landmarks.positions)[j])
+        est = est @ rot.T + shift
+        fit = (float(shift[0]), float(shift[1]), float(np.arctan2(rot[1, 0], rot[0, 0])))
     if true_landmarks is None:
         return MapErrors(len(est), 0, 0, None, 0, 0, 0, gate_m, ())
     true = np.asarray(true_landmarks.positions, dtype=np.float64).reshape(-1, 2)
@@ -350,6 +384,7 @@ def map_errors(
         missed=len(true) - len(pairs),
         gate_m=gate_m,
         pairs=pairs,
+        fit=fit,
     )
 
 

@@ -126,7 +126,7 @@ def test_encoder_jumps_are_measured_as_speeds() -> None:
     check_recording(rec, PlausibilityLimits())  # the undamaged recording passes
 
 
-@pytest.mark.parametrize("missing", ["Measurement", "Odometry", "Groundtruth"])
+@pytest.mark.parametrize("missing", ["Measurement", "Odometry"])
 def test_robot_all_refuses_a_robot_with_a_missing_file(
     missing: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -350,3 +350,34 @@ def test_the_same_config_and_seed_give_the_same_metrics_on_a_loaded_machine(
     assert _without_runtimes(a) == _without_runtimes(b)
     assert a["estimators"]["ekf"]["diagnostics"]["jcbb_time_stops"] == 0
     assert np.isfinite(a["estimators"]["ekf"]["ate_rmse_m"])
+
+
+def test_a_robot_without_ground_truth_is_run_and_its_map_scored_after_a_rigid_fit(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The dataset's robot 1 starts at (1, 0) heading +y in the landmarks' frame; without its
+    ground-truth file the run starts at the origin, so the map's rigid fit is that start pose."""
+    files = write_dataset(tmp_path / "d", duration_s=20.0)
+    (files.folder / "Robot1_Groundtruth.dat").unlink()
+    out = tmp_path / "o"
+    config = _config(  # the data are exact: none of the camera corrections of the overlay
+        tmp_path,
+        f"    source: {{mrclam: {files.folder}, robot: 1}}\n    association: {{policy: known}}\n"
+        "    conditioning: {range_scale_bias: 0.0, range_scale_bias_per_rad2: 0.0, "
+        "odometry_latency_s: 0.0}\n",
+    )
+    code, _, err = _run(["run", "--config", str(config), "--out", str(out), "--no-progress"],
+                        capsys)
+    assert code == 0, err
+    metrics = json.loads((out / "metrics.json").read_text(encoding="utf-8"))
+    assert metrics["has_ground_truth"] is False
+    assert any("no Robot1_Groundtruth.dat" in w for w in metrics["warnings"])
+    for name in ("ekf", "graph"):
+        e = metrics["estimators"][name]
+        assert e["ate_rmse_m"] is None
+        x, y, theta = e["landmarks"]["rigid_fit"]
+        assert abs(x - 1.0) < 0.1
+        assert abs(y) < 0.1
+        assert abs(theta - np.pi / 2) < 0.05
+        assert e["landmarks"]["rmse_m"] < 0.1
+        assert e["landmarks"]["matched"] == e["landmarks"]["estimated"]

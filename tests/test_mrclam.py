@@ -23,6 +23,7 @@ from twinslam.compare.config import (
 )
 from twinslam.frontend.conditioning import prepare
 from twinslam.frontend.errors import SourceError, TwinslamError
+from twinslam.frontend.se2 import Pose2
 from twinslam.frontend.sources.mrclam import MrclamSource, mrclam_robots, read_mrclam
 from twinslam.frontend.types import LandmarkSample, Recording, TruthSample, VelocitySample
 
@@ -419,3 +420,19 @@ def test_rerun_from_the_saved_config_reproduces_an_mrclam_run(tmp_path: Path) ->
     assert saved.association.careful.enabled
     assert saved.conditioning.odometry_latency_s > 0
     assert saved.source.duration_s == 60.0
+
+
+DATASET1 = DATA.parent / "MRCLAM_Dataset1"
+
+
+@pytest.mark.skipif(not DATASET1.is_dir(), reason="MR.CLAM Dataset 1 not found beside the repo")
+def test_a_dataset_without_robot_ground_truth_reads_from_the_origin() -> None:
+    assert mrclam_robots(DATASET1) == [1, 2, 3, 4, 5]
+    rec = read_mrclam(DATASET1, 2)
+    assert not rec.has_truth
+    assert rec.initial_pose == Pose2.identity()
+    assert rec.metadata["truth_span_ns"] is None
+    assert rec.true_landmarks is not None
+    assert len(rec.true_landmarks.ids) == 15
+    first = rec.of_type(VelocitySample)[0]
+    assert first.stamp_ns == rec.start_ns

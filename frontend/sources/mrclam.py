@@ -5,7 +5,8 @@ Dataset", IJRR 30(8), 2011.  One dataset folder holds, per robot ``N``:
 
 ``RobotN_Odometry.dat``     time [s], forward velocity v [m/s], angular velocity w [rad/s]
 ``RobotN_Measurement.dat``  time [s], barcode #, range [m], bearing [rad] (body frame)
-``RobotN_Groundtruth.dat``  time [s], x [m], y [m], theta [rad] (Vicon, world frame)
+``RobotN_Groundtruth.dat``  time [s], x [m], y [m], theta [rad] (Vicon, world frame; optional:
+                            Datasets 1, 2 and 4 publish none)
 
 and, shared by all robots, ``Landmark_Groundtruth.dat`` (subject #, x, y, x std, y std) and
 ``Barcodes.dat`` (subject #, barcode #).  Subjects 1..5 are the robots, the subjects listed in
@@ -23,7 +24,7 @@ and, shared by all robots, ``Landmark_Groundtruth.dat`` (subject #, x, y, x std,
 - ``true_landmarks``: the landmark subjects and positions (radii unknown: NaN);
 - ``initial_pose``: the first ground-truth pose.  The recording starts at the first ground-truth
   stamp; samples before it are dropped (the odometry command in force then is carried to that
-  stamp).  ``metadata["truth_span_ns"]`` is the span over which the run is to be evaluated
+  stamp).  Without ground truth the run starts with the first odometry command, at the origin.  ``metadata["truth_span_ns"]`` is the span over which the run is to be evaluated
   (robot 1's Vicon data stops at ~772 s while its odometry runs to ~900 s).
 
 Times stay absolute (the files' Unix times), as integer nanoseconds: the files resolve 1 ms, so a
@@ -91,7 +92,7 @@ _GROUNDTRUTH = ("time [s]", "x [m]", "y [m]", "orientation [rad]")
 _LANDMARKS = ("subject #", "x [m]", "y [m]", "x std-dev [m]", "y std-dev [m]")
 _BARCODES = ("subject #", "barcode #")
 
-_ROBOT_KINDS = ("Odometry", "Measurement", "Groundtruth")
+_REQUIRED_KINDS = ("Odometry", "Measurement")
 _ROBOT_FILE = re.compile(r"^Robot(\d+)_(?:Odometry|Measurement|Groundtruth)\.dat$")
 
 
@@ -210,8 +211,9 @@ def _robot_path(directory: Path, robot: int, kind: str) -> Path:
 
 def mrclam_robots(directory: Path | str) -> list[int]:
     """The robot numbers of ``directory``: every robot with any ``RobotN_*.dat`` file, each of
-    which must have all three (odometry, measurement, ground truth), or a SourceError names the
-    file that is missing (a robot is never dropped silently)."""
+    which must have its odometry and measurement files, or a SourceError names the file that is
+    missing (a robot is never dropped silently); ground truth is optional (Datasets 1, 2 and 4
+    have none)."""
     d = Path(directory)
     if not d.is_dir():
         raise SourceError(f"{d}: not a directory (expected an MR.CLAM dataset folder)")
@@ -219,9 +221,9 @@ def mrclam_robots(directory: Path | str) -> list[int]:
         {int(m.group(1)) for entry in d.iterdir() if (m := _ROBOT_FILE.match(entry.name))}
     )
     if not robots:
-        raise SourceError(f"{d}: no RobotN_Odometry/Measurement/Groundtruth.dat files")
+        raise SourceError(f"{d}: no RobotN_Odometry.dat / RobotN_Measurement.dat files")
     for n in robots:
-        for kind in _ROBOT_KINDS:
+        for kind in _REQUIRED_KINDS:
             path = _robot_path(d, n, kind)
             if not path.is_file():
                 raise SourceError(f"{path}: no such file (robot {n} has other files)")
@@ -276,18 +278,21 @@ def read_mrclam(directory: Path | str, robot: int) -> Recording:
         integer_columns=(1,),
         monotonic_column=0,
     )
-    gt = _read_table(_robot_path(d, robot, "Groundtruth"), _GROUNDTRUTH, monotonic_column=0)
+    gt_path = _robot_path(d, robot, "Groundtruth")
+    gt = _read_table(gt_path, _GROUNDTRUTH, monotonic_column=0) if gt_path.is_file() else None
+    odo_ns = _stamps_ns(odo.values[:, 0])
 
-    gt_ns = _stamps_ns(gt.values[:, 0])
-    start_ns, end_ns = int(gt_ns[0]), int(gt_ns[-1])
     samples: list[tuple[int, int, Sample]] = []  # (stamp, kind order, sample)
-
-    # --- ground truth
-    for stamp, (x, y, th) in zip(gt_ns.tolist(), gt.values[:, 1:4].tolist(), strict=True):
-        samples.append((stamp, 2, TruthSample(stamp, Pose2(x, y, th))))
+    if gt is not None:
+        gt_ns = _stamps_ns(gt.values[:, 0])
+        start_ns, end_ns = int(gt_ns[0]), int(gt_ns[-1])
+        for stamp, (x, y, th) in zip(gt_ns.tolist(), gt.values[:, 1:4].tolist(), strict=True):
+            samples.append((stamp, 2, TruthSample(stamp, Pose2(x, y, th))))
+    else:  # no Vicon: the run starts with the first command, at the origin
+        gt_ns = np.zeros(0, dtype=np.int64)
+        start_ns, end_ns = int(odo_ns[0]), int(odo_ns[-1])
 
     # --- odometry: commands before the truth start are dropped, the one in force is carried
-    odo_ns = _stamps_ns(odo.values[:, 0])
     first = int(np.searchsorted(odo_ns, start_ns, side="left"))
     odo_dropped = first
     odo_lines = odo.lines[first:]
@@ -345,6 +350,11 @@ def read_mrclam(directory: Path | str, robot: int) -> Recording:
         "truth_samples": len(gt_ns),
     }
     warnings: list[str] = []
+    if gt is None:
+        warnings.append(
+            f"no {gt_path.name}: the run starts at the origin; the map is scored after a "
+            "rigid 2-D fit to the landmark truth and the trajectory is not scored"
+        )
     truth_gaps = _truth_gaps(gt_ns)
     if truth_gaps:
         longest = max(b - a for a, b in truth_gaps) / 1e9
@@ -353,7 +363,7 @@ def read_mrclam(directory: Path | str, robot: int) -> Recording:
             f"(longest {longest:.2f} s); metrics skip them"
         )
     odo_end = int(odo_ns[-1])
-    if odo_end > end_ns:
+    if gt is not None and odo_end > end_ns:
         warnings.append(
             f"odometry goes on {(odo_end - end_ns) / 1e9:.1f} s past the end of the ground truth; "
             "evaluate over truth_span_ns only"
@@ -379,7 +389,7 @@ def read_mrclam(directory: Path | str, robot: int) -> Recording:
         "dataset": d.name,
         "directory": str(d),
         "robot": robot,
-        "truth_span_ns": (start_ns, end_ns),
+        "truth_span_ns": (start_ns, end_ns) if gt is not None else None,
         "truth_gaps_ns": truth_gaps,
         "odometry_max_gap_s": max_gap_s,
         "unknown_barcodes": unknown_codes,
@@ -389,10 +399,10 @@ def read_mrclam(directory: Path | str, robot: int) -> Recording:
         "origins": {
             "VelocitySample": (str(odo.path), tuple(odo_lines.tolist())),
             "LandmarkSample": (str(meas.path), tuple(meas_lines)),
-            "TruthSample": (str(gt.path), tuple(gt.lines.tolist())),
+            **({"TruthSample": (str(gt.path), tuple(gt.lines.tolist()))} if gt else {}),
         },
     }
-    x0, y0, th0 = gt.values[0, 1:4]
+    x0, y0, th0 = gt.values[0, 1:4] if gt is not None else (0.0, 0.0, 0.0)
     return Recording(
         name=f"{d.name}-robot{robot}",
         robot=CREATE_ROBOT,

@@ -4,6 +4,7 @@ Each must be refused with one line naming the folder's file (or the recording)."
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import pytest
@@ -69,7 +70,7 @@ def _apply(folder: Path, case: tuple[str, str, float, int]) -> tuple[str, bool]:
     robot_file = name.startswith("Robot1_")
     if how == "missing":
         path.unlink()
-        return name, True
+        return name, name != "Robot1_Groundtruth.dat"  # ground truth is optional
     if how == "empty":
         files.write(name, [])
         return name, True
@@ -110,7 +111,10 @@ def _check(case: tuple[str, str, float, int], folder: Path, robot: str) -> None:
         ["run", "--mrclam", str(folder), "--robot", robot, "--out", str(out), "--no-progress"]
     )
     judge("mrclam", outcome, must_refuse=must_refuse, names=(name, folder.name))
-    assert not out.exists()
+    if must_refuse:
+        assert not out.exists()
+    elif out.exists():
+        shutil.rmtree(out)
 
 
 @cases(25)
