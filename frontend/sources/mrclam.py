@@ -24,8 +24,9 @@ and, shared by all robots, ``Landmark_Groundtruth.dat`` (subject #, x, y, x std,
 - ``true_landmarks``: the landmark subjects and positions (radii unknown: NaN);
 - ``initial_pose``: the first ground-truth pose.  The recording starts at the first ground-truth
   stamp; samples before it are dropped (the odometry command in force then is carried to that
-  stamp).  Without ground truth the run starts with the first odometry command, at the origin.  ``metadata["truth_span_ns"]`` is the span over which the run is to be evaluated
-  (robot 1's Vicon data stops at ~772 s while its odometry runs to ~900 s).
+  stamp).  Without ground truth the run starts with the first odometry command, at the
+  origin.  ``metadata["truth_span_ns"]`` is the span over which the run is to be evaluated
+  (ground truth may stop before the odometry does).
 
 Times stay absolute (the files' Unix times), as integer nanoseconds: the files resolve 1 ms, so a
 time is rounded to the microsecond in float64 (exact at this magnitude) and then scaled to ns.
