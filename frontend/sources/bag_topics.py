@@ -64,11 +64,15 @@ from ``/tf_static`` overrides both.  The user's guide to all of this is ``docs/b
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
-from twinslam.frontend.checks import require_positive
+from twinslam.frontend.checks import require_choice, require_positive
+from twinslam.frontend.errors import ConfigError
+from twinslam.frontend.se2 import Pose2
 from twinslam.frontend.types import (
     LandmarkSample,
     ScanSample,
@@ -100,6 +104,11 @@ MARKER_ARRAY = "visualization_msgs/msg/MarkerArray"
 POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
 POSE_COV_STAMPED = "geometry_msgs/msg/PoseWithCovarianceStamped"
 TF_MESSAGE = "tf2_msgs/msg/TFMessage"
+TRANSFORM_STAMPED = "geometry_msgs/msg/TransformStamped"
+TWIST = "geometry_msgs/msg/Twist"
+TWIST_STAMPED = "geometry_msgs/msg/TwistStamped"
+FLOAT64 = "std_msgs/msg/Float64"
+FLOAT32 = "std_msgs/msg/Float32"
 
 #: visualization_msgs/Marker type and action codes that the reader looks at.
 MARKER_CYLINDER = 3
@@ -127,8 +136,11 @@ EXPECTED_TYPES: Mapping[str, tuple[str, ...]] = {
     "wheels": (JOINT_STATE,),
     "odometry": (ODOMETRY,),
     "landmarks": (MARKER_ARRAY,),
-    "truth": (ODOMETRY, POSE_STAMPED, POSE_COV_STAMPED),
+    "truth": (ODOMETRY, POSE_STAMPED, POSE_COV_STAMPED, TRANSFORM_STAMPED, TF_MESSAGE),
     "tf_static": (TF_MESSAGE,),
+    "wheel_pair": (FLOAT64, FLOAT32),
+    "twist": (TWIST, TWIST_STAMPED),
+    "tf": (TF_MESSAGE,),
 }
 #: What each role is for, in words (messages and ``twinslam bag-info``).
 ROLE_TEXT: Mapping[str, str] = {
@@ -138,7 +150,22 @@ ROLE_TEXT: Mapping[str, str] = {
     "landmarks": "landmark observations",
     "truth": "ground truth",
     "tf_static": "static transforms (lidar mount)",
+    "wheel_pair": "motion (wheel speeds)",
+    "twist": "motion (commanded velocity)",
+    "tf": "motion (transforms odom -> base)",
 }
+#: Default topics of the roles that bags twinslam writes do not carry.
+OTHER_TOPICS: Mapping[str, str] = {"twist": "/cmd_vel", "tf": "/tf"}
+#: The motion sources ``BagOptions.motion`` chooses from (``auto``: the first of
+#: :data:`MOTION_PRIORITY` the bag has).
+MOTIONS = ("auto", "wheels", "odom", "twist", "tf", "scan")
+#: ``auto``: measured motion before commanded motion; scan matching before a commanded twist.
+MOTION_PRIORITY = ("wheels", "odom", "tf", "scan", "twist")
+#: Units of scalar wheel-speed topics and their factor to [rad/s] (``m/s`` also divides by the
+#: wheel radius).
+WHEEL_UNITS: Mapping[str, float] = {"rad/s": 1.0, "rev/s": 2.0 * math.pi, "m/s": 1.0}
+#: Words in a topic's name that mark a pose topic as ground truth (a motion-capture system).
+TRUTH_WORDS = ("ground_truth", "groundtruth", "vrpn", "mocap", "vicon", "optitrack", "qualisys")
 #: Roles of which a bag needs at least one.
 MEASUREMENT_ROLES = frozenset({"scan", "wheels", "odometry", "landmarks"})
 
@@ -177,10 +204,29 @@ class BagOptions:
     right_wheel_joint: str = WHEEL_JOINTS[1]
     lidar_range_max_m: float | None = None
     tf_static_topic: str = TF_STATIC_TOPIC
+    truth_frames: tuple[str, str] | None = None
+    wheel_topics: tuple[str, str] | None = None
+    wheel_units: Literal["rad/s", "rev/s", "m/s"] = "rad/s"
+    wheel_signs: tuple[int, int] = (1, 1)
+    twist_topic: str = OTHER_TOPICS["twist"]
+    tf_topic: str = OTHER_TOPICS["tf"]
+    odom_frames: tuple[str, str] = (ODOM_FRAME, "base_link")
+    motion: Literal["auto", "wheels", "odom", "twist", "tf", "scan"] = "auto"
+    lidar_mount: Pose2 | None = None
+    allow_partial: bool = False
+    allow_stationary: bool = False
 
     def __post_init__(self) -> None:
         if self.lidar_range_max_m is not None:
             require_positive("BagOptions", lidar_range_max_m=self.lidar_range_max_m)
+        require_choice("source", "motion", self.motion, MOTIONS)
+        require_choice("source", "wheel_units", self.wheel_units, tuple(WHEEL_UNITS))
+        if any(sign not in (1, -1) for sign in self.wheel_signs):
+            raise ConfigError(f"wheel_signs: each is 1 or -1, got {list(self.wheel_signs)}")
+        if self.wheel_topics is not None and self.wheel_topics[0] == self.wheel_topics[1]:
+            raise ConfigError(
+                f"wheel_topics: two different topics, got {self.wheel_topics[0]} twice"
+            )
 
     def topics(self) -> dict[str, str | None]:
         """Role -> topic asked for (``None``: the role is not read)."""
@@ -193,6 +239,12 @@ class BagOptions:
             "tf_static": self.tf_static_topic,
         }
 
+    def wheel_rad_per_unit(self, wheel_radius_m: float) -> float:
+        """Factor from the wheel-speed topics' unit to [rad/s] of wheel rotation."""
+        if self.wheel_units == "m/s":
+            return 1.0 / wheel_radius_m
+        return WHEEL_UNITS[self.wheel_units]
+
 
 __all__ = [
     "BASE_FRAME",
@@ -203,6 +255,11 @@ __all__ = [
     "LANDMARK_NS",
     "LIDAR_FRAME",
     "MAP_FRAME",
+    "MOTIONS",
+    "MOTION_PRIORITY",
+    "OTHER_TOPICS",
+    "TRUTH_WORDS",
+    "WHEEL_UNITS",
     "ODOM_FRAME",
     "ROBOT_BASE_FRAMES",
     "ROLE_TEXT",
