@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Final
 
 from twinslam.compare import __version__
+from twinslam.compare.cli_bag import add_bag_options, bag_flags, given_flags
 from twinslam.frontend.errors import ConfigError, InputError, TwinslamError
 
 if TYPE_CHECKING:
@@ -100,6 +101,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--scan-topic", help="bag: LaserScan topic")
     run.add_argument("--odom-topic", help="bag: the nav_msgs/Odometry topic")
     run.add_argument("--robot-yaml", type=Path, help="bag: robot description YAML")
+    add_bag_options(run)
     _progress_option(run)
 
     sim = sub.add_parser("simulate", help="simulate a world; optionally record it as a ROS 2 bag")
@@ -155,7 +157,7 @@ def _check_conflicts(a: argparse.Namespace) -> None:
         f"--{n.replace('_', '-')}"
         for n in ("scan_topic", "odom_topic", "robot_yaml")
         if getattr(a, n) is not None
-    ]
+    ] + given_flags(a)
     if bag_only and a.bag is None:
         raise ConfigError(f"{bag_only[0]} applies to --bag only")
     if a.association == "known" and a.sensor == "lidar":
@@ -210,6 +212,7 @@ def _config_for(a: argparse.Namespace, robot: int | None) -> RunConfig:
             "scan_topic": a.scan_topic,
             "odom_topic": a.odom_topic,
             "robot_yaml": str(a.robot_yaml.resolve()) if a.robot_yaml else None,
+            **bag_flags(a),
         }
     elif a.mrclam is not None:
         flags["source"] = {"mrclam": str(a.mrclam.resolve()), "robot": robot}

@@ -34,6 +34,7 @@ from twinslam.frontend.cylinders import DetectorConfig
 from twinslam.frontend.errors import ConfigError
 from twinslam.frontend.keyframes import KeyframeConfig
 from twinslam.frontend.lines import CompassConfig, LineConfig
+from twinslam.frontend.scan_matching import ScanMatchConfig
 from twinslam.frontend.noise import RangeBearingNoise, VelocityNoise, WheelNoise
 from twinslam.graph.slam import GraphConfig
 from twinslam.sim.scenario import SimNoise
@@ -47,7 +48,24 @@ BackendName = Literal["odometry", "ekf", "graph"]
 #: the options of each source kind (the first is the one that selects it)
 _OPTIONS: dict[str, tuple[str, ...]] = {
     "world": ("world",),
-    "bag": ("bag", "scan_topic", "odom_topic", "robot_yaml"),
+    "bag": (
+        "bag",
+        "scan_topic",
+        "odom_topic",
+        "robot_yaml",
+        "joint_topic",
+        "landmark_topic",
+        "truth_topic",
+        "truth_frames",
+        "twist_topic",
+        "wheel_topics",
+        "wheel_units",
+        "wheel_signs",
+        "motion",
+        "lidar_mount",
+        "allow_partial",
+        "allow_stationary",
+    ),
     "mrclam": ("mrclam", "robot"),
 }
 _REQUIRED: dict[str, tuple[str, ...]] = {"mrclam": ("robot",)}
@@ -62,7 +80,15 @@ class SourceConfig:
 
     ``duration_s`` keeps the first seconds of any source (a simulated run is simulated that
     long; a bag or dataset is cut after reading); ``scan_topic``, ``odom_topic`` and ``robot_yaml``
-    (a TurtleBot3 ``diff_params.yaml``-style robot description) are options of the bag reader.
+    (a TurtleBot3 ``diff_params.yaml``-style robot description) are options of the bag reader,
+    as are the other topics of a bag's roles (``joint_topic``, ``landmark_topic``,
+    ``truth_topic`` with ``truth_frames`` ``[parent, child]`` for a TF topic, ``twist_topic``,
+    ``wheel_topics`` ``[left, right]`` with ``wheel_units`` and ``wheel_signs``), the motion
+    source (``motion``: auto, wheels, odom, twist, tf, scan), ``lidar_mount`` ``[x, y, yaw]``
+    (instead of ``/tf_static``), ``allow_partial`` (a bag that holds fewer messages than its
+    index says is read with a warning instead of refused) and ``allow_stationary`` (a robot
+    that did not move, or a bag without motion, is accepted).  ``None`` keeps the reader's
+    default (:class:`~twinslam.frontend.sources.bag_topics.BagOptions`).
     """
 
     world: str | None = None
@@ -73,6 +99,18 @@ class SourceConfig:
     robot_yaml: str | None = None
     mrclam: str | None = None
     robot: int | None = None
+    joint_topic: str | None = None
+    landmark_topic: str | None = None
+    truth_topic: str | None = None
+    truth_frames: tuple[str, str] | None = None
+    twist_topic: str | None = None
+    wheel_topics: tuple[str, str] | None = None
+    wheel_units: Literal["rad/s", "rev/s", "m/s"] | None = None
+    wheel_signs: tuple[int, int] | None = None
+    motion: Literal["auto", "wheels", "odom", "twist", "tf", "scan"] | None = None
+    lidar_mount: tuple[float, float, float] | None = None
+    allow_partial: bool | None = None
+    allow_stationary: bool | None = None
 
     def __post_init__(self) -> None:
         given = [k for k, names in _OPTIONS.items() if getattr(self, names[0]) is not None]
@@ -144,8 +182,9 @@ class RunConfig:
     every scan (``lines``) give each back end heading measurements in a Manhattan world
     (Coughlan & Yuille, ICCV 1999); ``conditioning`` corrects a landmark sensor's range bias,
     windows its measurements and re-stamps late odometry (any source);
-    ``max_rejected_updates`` is how many updates a back end may refuse (bad input it leaves
-    unchanged) before it is dropped from the run.
+    ``scan_matching`` sets the scan-matching odometry of a bag read with ``source.motion: scan``
+    (or with no better motion source); ``max_rejected_updates`` is how many updates a back end
+    may refuse (bad input it leaves unchanged) before it is dropped from the run.
     """
 
     source: SourceConfig = field(default_factory=lambda: SourceConfig(world="landmark_field"))
@@ -167,6 +206,7 @@ class RunConfig:
     lines: LineConfig = field(default_factory=LineConfig)
     conditioning: ConditioningConfig = field(default_factory=ConditioningConfig)
     max_rejected_updates: int = 10
+    scan_matching: ScanMatchConfig = field(default_factory=ScanMatchConfig)
 
     def __post_init__(self) -> None:
         policy = self.association.policy

@@ -27,11 +27,10 @@ def _world(config: RunConfig) -> SourceAdapter:
 
 
 def _bag(config: RunConfig) -> SourceAdapter:
-    from twinslam.frontend.sources.bag_source import BagSource
+    from twinslam.frontend.sources.bag_source import bag_source
 
-    src = config.source
-    assert src.bag is not None
-    return BagSource(src.bag, src.scan_topic, src.odom_topic, src.robot_yaml, src.duration_s)
+    assert config.source.bag is not None
+    return bag_source(config.source, config.scan_matching)
 
 
 def _mrclam(config: RunConfig) -> SourceAdapter:
@@ -43,19 +42,19 @@ def _mrclam(config: RunConfig) -> SourceAdapter:
     return MrclamSource(src.mrclam, src.robot, src.duration_s)
 
 
-def _world_overlay() -> dict[str, Any]:
+def _world_overlay(source: SourceConfig) -> dict[str, Any]:
     from twinslam.sim.source import WorldSource
 
     return WorldSource.recommended()
 
 
-def _bag_overlay() -> dict[str, Any]:
+def _bag_overlay(source: SourceConfig) -> dict[str, Any]:
     from twinslam.frontend.sources.bag_source import BagSource
 
-    return BagSource.recommended()
+    return BagSource.recommended(source)
 
 
-def _mrclam_overlay() -> dict[str, Any]:
+def _mrclam_overlay(source: SourceConfig) -> dict[str, Any]:
     from twinslam.frontend.sources.mrclam import MrclamSource
 
     return MrclamSource.recommended()
@@ -64,7 +63,7 @@ def _mrclam_overlay() -> dict[str, Any]:
 @dataclass(frozen=True, slots=True)
 class _Entry:
     build: Callable[[RunConfig], SourceAdapter]
-    overlay: Callable[[], dict[str, Any]]
+    overlay: Callable[[SourceConfig], dict[str, Any]]
 
 
 #: every source kind of :class:`SourceConfig` and its adapter (imported on first use)
@@ -77,7 +76,7 @@ SOURCES: Mapping[str, _Entry] = {
 
 def recommended(source: SourceConfig) -> dict[str, Any]:
     """The configuration overlay ``source``'s adapter recommends (a mapping, maybe empty)."""
-    return SOURCES[source.kind].overlay()
+    return SOURCES[source.kind].overlay(source)
 
 
 def adapter(config: RunConfig) -> SourceAdapter:

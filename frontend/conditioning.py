@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -144,7 +144,7 @@ def prepare(recording: Recording, config: ConditioningConfig) -> Recording:
                 keyed.append((kept.stamp_ns, 1, kept))
         elif isinstance(s, VelocitySample):
             if shift_ns:
-                s = VelocitySample(s.stamp_ns + shift_ns, s.v_m_s, s.w_rad_s)
+                s = replace(s, stamp_ns=s.stamp_ns + shift_ns)
             keyed.append((s.stamp_ns, 0, s))
         else:
             keyed.append((s.stamp_ns, 2, s))

@@ -10,6 +10,7 @@ one noise model (:class:`WheelNoise` or :class:`VelocityNoise`):  ``Sigma = J Si
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
@@ -148,8 +149,10 @@ class VelocityOdometry:
                 [var_a * j1, var_a * j2, var_a],
             ]
         )
+        if last.cov_per_s is not None:
+            cov = last.cov_per_s * dt
         self._pose = self._pose @ delta
-        self._last = VelocitySample(stamp_ns, v, w)
+        self._last = replace(last, stamp_ns=stamp_ns)
         return OdometryStep(stamp_ns, last.stamp_ns, delta, cov, self._pose)
 
     def step(self, sample: VelocitySample) -> OdometryStep | None:

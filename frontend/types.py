@@ -84,11 +84,17 @@ class WheelSample:
 
 @dataclass(frozen=True, slots=True)
 class VelocitySample:
-    """A body velocity ``v`` [m/s], ``w`` [rad/s] that holds from ``stamp_ns`` until the next."""
+    """A body velocity ``v`` [m/s], ``w`` [rad/s] that holds from ``stamp_ns`` until the next.
+
+    ``cov_per_s``: where the source measured the increment's uncertainty (scan matching), the
+    3x3 covariance of ``[dx, dy, dtheta]`` per second of the interval; ``None``: the velocity
+    noise model gives it.
+    """
 
     stamp_ns: int
     v_m_s: float
     w_rad_s: float
+    cov_per_s: FloatArray | None = field(default=None, compare=False)
 
 
 @dataclass(frozen=True, slots=True)

@@ -376,7 +376,7 @@ def test_scans_keep_beam_counts_and_range_max_is_clamped_to_the_sensor(tmp_path:
         ("/scan", 2, _scan(300 * MS, [1.0, 5.0, 2.0], range_max=100.0)),
         ("/scan", 3, _scan(200 * MS, [np.nan, 1.5, 1.5, 1.5, 1.5], range_max=100.0)),
     ]
-    rec = read_bag(_raw_bag(tmp_path / "scans", msgs), BagOptions(lidar_range_max_m=3.5))
+    rec = read_bag(_raw_bag(tmp_path / "scans", msgs), BagOptions(lidar_range_max_m=3.5, allow_stationary=True))
     scans = rec.of_type(ScanSample)
     assert [len(s.ranges) for s in scans] == [4, 5, 3]  # sorted by stamp
     assert all(s.range_max == 3.5 for s in scans)
@@ -385,7 +385,7 @@ def test_scans_keep_beam_counts_and_range_max_is_clamped_to_the_sensor(tmp_path:
     text = " ".join(rec.metadata["warnings"])
     assert "beam count varies" in text
     assert "clamped to the sensor limit 3.5 m" in text
-    assert "no motion source" in text
+    assert "motion from scan matching of /scan" in text
 
 
 def test_odometry_without_twists_gives_differenced_velocities(tmp_path: Path) -> None:
@@ -666,6 +666,6 @@ def test_result_bag_bounds_the_growing_paths(tmp_path: Path) -> None:
 def test_unused_odometry_of_another_type_does_not_refuse_a_wheel_bag(tmp_path: Path) -> None:
     msgs = [("/joint_states", k, _joint(k * 20 * MS, (0.1 * k, 0.1 * k))) for k in range(3)]
     path = _raw_bag(tmp_path / "mixed", [*msgs, ("/odom", 9, _string("not odometry"))])
-    rec = read_bag(path, BagOptions(robot_yaml=_robot_yaml(tmp_path)))
+    rec = read_bag(path, BagOptions(robot_yaml=_robot_yaml(tmp_path), allow_stationary=True))
     assert len(rec.of_type(WheelSample)) == 3
     assert any("/odom (std_msgs/msg/String) is not used" in w for w in rec.metadata["warnings"])

@@ -11,6 +11,7 @@ file) is one :class:`SourceError` naming the file and the problem (:func:`guard`
 from __future__ import annotations
 
 import logging
+import shlex
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -21,62 +22,11 @@ from rosbags.typesys import Stores, get_typestore
 
 from twinslam.frontend.errors import SourceError, TwinslamError
 from twinslam.frontend.sources.bag_sidecar import find_sidecar
+from twinslam.frontend.sources.bag_roles import FLAGS, Plan, plan_roles
 from twinslam.frontend.sources.bag_topics import EXPECTED_TYPES, ROLE_TEXT, BagOptions
 from twinslam.frontend.types import NS_PER_S
 
 logger = logging.getLogger(__name__)
-
-
-@dataclass(frozen=True, slots=True)
-class Plan:
-    """Which topic each role uses, and what did not fit."""
-
-    roles: dict[str, str]  # role -> topic used
-    wrong_types: dict[str, tuple[str, str]]  # role -> (topic, type found)
-    missing_explicit: dict[str, str]  # role -> topic asked for explicitly but absent
-    notes: list[str]
-
-
-def plan_roles(topics: Mapping[str, str | None], options: BagOptions) -> Plan:
-    """The roles of a bag with topics ``topics`` (name -> type, ``None`` for several)."""
-    defaults = BagOptions().topics()
-    roles: dict[str, str] = {}
-    wrong: dict[str, tuple[str, str]] = {}
-    missing: dict[str, str] = {}
-    notes: list[str] = []
-    for role, topic in options.topics().items():
-        if topic is None:
-            continue
-        if topic not in topics:
-            if topic != defaults[role]:
-                missing[role] = topic
-            continue
-        msgtype = topics[topic] or "(several types)"
-        if msgtype not in EXPECTED_TYPES[role]:
-            wrong[role] = (topic, msgtype)
-            continue
-        roles[role] = topic
-    if "wheels" in roles and "odometry" in wrong:
-        topic, msgtype = wrong.pop("odometry")
-        notes.append(f"{topic} ({msgtype}) is not used: motion comes from {roles['wheels']}")
-    if "wheels" in roles and "odometry" in roles:
-        notes.append(
-            f"motion from {roles['wheels']} (wheel angles); {roles['odometry']} is not used"
-        )
-        del roles["odometry"]
-    if "scan" not in roles and "scan" not in wrong:
-        notes.append(
-            f"no scan topic: the bag has no {options.scan_topic} (sensor_msgs/LaserScan), "
-            "so there is no lidar data and the recording has no scans"
-        )
-    if "wheels" not in roles and "odometry" not in roles:
-        notes.append(
-            f"no motion source: neither {options.joint_topic} (sensor_msgs/JointState) nor "
-            f"{options.odom_topic} (nav_msgs/Odometry) is in the bag"
-        )
-    elif "wheels" not in roles:
-        notes.append(f"odometry only: motion from the twists on {roles['odometry']}")
-    return Plan(roles, wrong, missing, notes)
 
 
 @dataclass(frozen=True, slots=True)
@@ -102,6 +52,7 @@ class BagInfo:
     roles: Mapping[str, str]
     sidecar: Path | None
     notes: tuple[str, ...]
+    command: str = ""
 
     @property
     def duration_s(self) -> float:
@@ -122,6 +73,8 @@ class BagInfo:
             )
         lines.append(f"  sidecar: {self.sidecar if self.sidecar else 'none'}")
         lines.extend(f"  note: {n}" for n in self.notes)
+        if self.command:
+            lines.append(f"  command: {self.command}")
         return "\n".join(lines)
 
 
@@ -185,10 +138,37 @@ def bag_info(path: Path | str, options: BagOptions | None = None) -> BagInfo:
     p = Path(path)
     with open_bag(p) as reader, guard(p, "read the bag's index"):
         topics = reader.topics
-        plan = plan_roles(topic_types(reader), options)
+        types = topic_types(reader)
+        plan = plan_roles(types, options)
         start, end, count = reader.start_time, reader.end_time, reader.message_count
+        shortfall = _shortfall(reader)
+        signs = _wheel_signs(reader, plan)
     by_topic = {topic: role for role, topic in plan.roles.items()}
+    for role, topic in plan.motion_topics.items():
+        if role == "wheel_pair":
+            for t in topic.split(","):
+                by_topic.setdefault(t, role)
     notes = list(plan.notes)
+    for topic, (got, expected) in sorted(shortfall.items()):
+        notes.append(
+            f"{topic}: {got} of the index's {expected} messages can be read: the bag is "
+            "truncated or damaged (run refuses it; --allow-partial uses what can be read)"
+        )
+    for role in plan.ambiguous:
+        notes.append(f"several candidates for {ROLE_TEXT.get(role, role)}: {plan.choose_text(role)}")
+    pair = plan.wheel_pair
+    if pair is not None:
+        sign_text = ",".join(str(v) for v in signs or (1, 1))
+        notes.append(
+            f"wheel speeds on {pair[0]} (left) and {pair[1]} (right), signs {sign_text}: with a "
+            f"robot YAML (wheel_radius, track_width) use --wheel-topics {pair[0]},{pair[1]} "
+            f"--wheel-units rad/s|rev/s|m/s --wheel-signs {sign_text} --motion wheels"
+        )
+    if plan.truth_candidates and "truth" not in plan.roles:
+        notes.append(
+            "pose topics that may be ground truth: "
+            + ", ".join(f"--truth-topic {t}" for t in plan.truth_candidates)
+        )
     for role, (topic, msgtype) in plan.wrong_types.items():
         notes.append(
             f"{topic} has type {msgtype}, not {' or '.join(EXPECTED_TYPES[role])}: "
@@ -211,7 +191,78 @@ def bag_info(path: Path | str, options: BagOptions | None = None) -> BagInfo:
         roles=dict(plan.roles),
         sidecar=side,
         notes=tuple(notes),
+        command=proposed_command(p, plan, types, signs, options),
     )
+
+
+def bag_roles(path: Path, options: BagOptions) -> dict[str, str]:
+    """Role -> topic of the bag at ``path`` as :func:`plan_roles` decides from its index."""
+    with open_bag(path) as reader, guard(path, "read the bag's index"):
+        return dict(plan_roles(topic_types(reader), options).roles)
+
+
+def _shortfall(reader: AnyReader) -> dict[str, tuple[int, int]]:
+    """Topic -> (messages that can be read, messages the index or summary holds), where short."""
+    read: dict[int, int] = {}
+    try:
+        for conn, _, _ in reader.messages():
+            read[conn.id] = read.get(conn.id, 0) + 1
+    except Exception:  # a damaged chunk ends the pass: what was read counts  # noqa: BLE001
+        logger.debug("reading stopped early", exc_info=True)
+    short: dict[str, tuple[int, int]] = {}
+    for conn in reader.connections:
+        got, expected = read.get(conn.id, 0), int(conn.msgcount)
+        if got < expected:
+            had = short.get(conn.topic, (0, 0))
+            short[conn.topic] = (had[0] + got, had[1] + expected)
+    return short
+
+
+def _wheel_signs(reader: AnyReader, plan: Plan) -> tuple[int, int] | None:
+    """Signs that make a wheel pair's speeds agree (a robot drives forward most of the time):
+    ``(1, -1)`` where the two speeds' mean product is negative."""
+    pair = plan.wheel_pair
+    if pair is None:
+        return None
+    values: dict[str, list[float]] = {pair[0]: [], pair[1]: []}
+    conns = [c for c in reader.connections if c.topic in values]
+    for conn, _, raw in reader.messages(connections=conns):
+        values[conn.topic].append(float(reader.deserialize(raw, conn.msgtype).data))
+    n = min(len(values[pair[0]]), len(values[pair[1]]))
+    if n == 0:
+        return None
+    product = sum(a * b for a, b in zip(values[pair[0]][:n], values[pair[1]][:n], strict=True))
+    return (1, -1) if product < 0 else (1, 1)
+
+
+def proposed_command(
+    path: Path,
+    plan: Plan,
+    types: Mapping[str, str | None],
+    signs: tuple[int, int] | None,
+    options: BagOptions,
+) -> str:
+    """A ``twinslam run`` line that reads the bag as the plan does, every found topic named."""
+    words = ["twinslam", "run", "--bag", shlex.quote(str(path))]
+    has_scan = "scan" in plan.roles
+    if has_scan and "landmarks" not in plan.roles:
+        words += ["--sensor", "lidar"]
+    for role in ("scan", "landmarks", "truth"):
+        if role in plan.discovered and role in plan.roles:
+            words += [FLAGS[role], shlex.quote(plan.roles[role])]
+    motion = plan.motion
+    if motion == "wheel_pair" and options.robot_yaml is None and has_scan:
+        motion = "scan"  # wheel speeds need a robot description: scan matching until then
+    if motion is not None:
+        if motion in plan.discovered:
+            words += [FLAGS[motion], shlex.quote(plan.motion_topics[motion])]
+        if motion == "wheel_pair" and signs is not None and signs != (1, 1):
+            words += ["--wheel-signs", ",".join(str(s) for s in signs)]
+        name = {"wheels": "wheels", "wheel_pair": "wheels", "odometry": "odom"}.get(motion, motion)
+        words += ["--motion", name]
+    if has_scan and "tf_static" not in plan.roles and options.lidar_mount is None:
+        words += ["--lidar-mount", "-0.032,0,0"]
+    return " ".join(words)
 
 
 __all__ = [
@@ -219,9 +270,9 @@ __all__ = [
     "Plan",
     "TopicSummary",
     "bag_info",
+    "bag_roles",
     "guard",
     "open_bag",
-    "plan_roles",
     "storage_name",
     "topic_types",
 ]

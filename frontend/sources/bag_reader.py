@@ -38,17 +38,16 @@ from twinslam.frontend.sources.bag_decode import (
     scan_samples,
     stamp_ns,
     truth_samples,
-    velocity_samples,
-    wheel_samples,
 )
+from twinslam.frontend.sources.bag_motion import tf_poses, truth_from_tf
 from twinslam.frontend.sources.bag_index import (
-    Plan,
     guard,
     open_bag,
-    plan_roles,
     storage_name,
     topic_types,
 )
+from twinslam.frontend.sources.bag_motion_plan import check_motion, motion_samples
+from twinslam.frontend.sources.bag_roles import Plan, plan_roles
 from twinslam.frontend.sources.bag_robot import (
     RobotYaml,
     lidar_mount_from_tf,
@@ -68,7 +67,14 @@ from twinslam.frontend.sources.bag_topics import (
     TF_MESSAGE,
     BagOptions,
 )
-from twinslam.frontend.types import Recording, RobotDescription, Sample, TruthSample
+from twinslam.frontend.sources.bag_roles import MOTION_ROLE_NAMES
+from twinslam.frontend.types import (
+    Recording,
+    RobotDescription,
+    Sample,
+    ScanSample,
+    TruthSample,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -109,7 +115,7 @@ def read_bag(path: Path | str, options: BagOptions | None = None) -> Recording:
         robot = robot_yaml.robot
     elif sidecar is not None:
         robot = sidecar.robot
-    if robot is None and "wheels" in roles:
+    if robot is None and bag.plan.motion == "wheels":
         raise SourceError(
             f"{p}: {roles['wheels']} gives wheel angles, but no robot description is known to "
             "turn them into motion: pass a robot YAML (--robot-yaml robot.yaml with wheel_radius "
@@ -137,12 +143,15 @@ def read_bag(path: Path | str, options: BagOptions | None = None) -> Recording:
     samples: list[Sample] = []
     if "scan" in roles:
         samples.extend(scan_samples(scan_items, options, roles["scan"], report))
-    if "wheels" in roles:
-        items = order(streams[roles["wheels"]], report)
-        samples.extend(wheel_samples(items, options, roles["wheels"], report))
-    if "odometry" in roles:
-        items = order(streams[roles["odometry"]], report)
-        samples.extend(velocity_samples(items, roles["odometry"], report))
+    scans = [s for s in samples if isinstance(s, ScanSample)]
+    motion = motion_samples(
+        bag.plan, streams, bag.types, options, robot, described, scans, report, p
+    )
+    roles = {k: v for k, v in roles.items() if k not in MOTION_ROLE_NAMES}
+    if motion.role is not None and motion.role != "scan" and motion.topic is not None:
+        roles[motion.role] = motion.topic
+    check_motion(p, motion, robot, bag.plan, options, report)
+    samples.extend(motion.samples)
     if "landmarks" in roles:
         items = order(streams[roles["landmarks"]], report)
         samples.extend(
@@ -151,7 +160,16 @@ def read_bag(path: Path | str, options: BagOptions | None = None) -> Recording:
     truth: list[TruthSample] = []
     if "truth" in roles:
         items = order(streams[roles["truth"]], report)
-        truth = truth_samples(items, bag.types[roles["truth"]] or "")
+        if options.truth_frames is not None:
+            parent, child = options.truth_frames
+            truth = truth_from_tf(tf_poses(items, parent, (child,)))
+            if not truth:
+                raise SourceError(
+                    f"{p}: {roles['truth']} has no transform {parent} -> {child} "
+                    "(--truth-frames PARENT,CHILD names the motion-capture frames)"
+                )
+        else:
+            truth = truth_samples(items, bag.types[roles["truth"]] or "")
         samples.extend(truth)
     samples.sort(key=lambda s: (s.stamp_ns, KIND_ORDER[type(s)]))
 
@@ -162,12 +180,15 @@ def read_bag(path: Path | str, options: BagOptions | None = None) -> Recording:
     else:
         initial_pose = Pose2.identity()
     metadata: dict[str, Any] = dict(sidecar.metadata) if sidecar is not None else {}
+    for key, value in motion.metadata.items():
+        metadata.setdefault(key, value)
     warnings = [*list(metadata.get("warnings") or []), *report.warnings]
     metadata["warnings"] = warnings
     metadata["bag"] = {
         "path": str(p),
         "storage": storage_name(p),
         "topics": dict(roles),
+        "motion": motion.role,
         "samples": {k: v for k, v in report.counts.items() if ":" not in k},
         "scan_beams": {k: v for k, v in report.counts.items() if ":" in k},
         "sidecar": str(sidecar.path) if sidecar is not None else None,
@@ -207,6 +228,10 @@ def _read_messages(p: Path, options: BagOptions, report: Report) -> _Messages:
             types = topic_types(reader)
             counts = {name: info.msgcount for name, info in reader.topics.items()}
         plan = plan_roles(types, options)
+        if "scan" in plan.ambiguous:
+            raise SourceError(
+                f"{p}: several LaserScan topics; choose one: {plan.choose_text('scan')}"
+            )
         for role, (topic, msgtype) in plan.wrong_types.items():
             raise SourceError(
                 f"{p}: topic {topic} has type {msgtype}, expected "
@@ -217,7 +242,7 @@ def _read_messages(p: Path, options: BagOptions, report: Report) -> _Messages:
                 f"{p}: topic {topic} (asked for as {ROLE_TEXT[role]}) is not in the bag "
                 f"(topics: {', '.join(sorted(types)) or 'none'})"
             )
-        if not MEASUREMENT_ROLES & set(plan.roles):
+        if not MEASUREMENT_ROLES & {*plan.roles, *plan.motion_topics}:
             listing = ", ".join(f"{t} ({ty})" for t, ty in sorted(types.items())) or "none"
             raise SourceError(
                 f"{p}: no usable topics: no scans, wheel states, odometry or landmark markers "
@@ -226,19 +251,49 @@ def _read_messages(p: Path, options: BagOptions, report: Report) -> _Messages:
             )
         for note in plan.notes:
             report.warn(note)
-        streams = {topic: Stream(topic) for topic in plan.roles.values()}
+        used = {*plan.roles.values(), *plan.motion_topics.values()}
+        if plan.wheel_pair is not None:
+            used |= set(plan.wheel_pair)
+        if options.truth_frames is not None and "truth" in plan.roles:
+            used.add(plan.roles["truth"])
+        streams = {topic: Stream(topic) for topic in used if topic in types}
         wanted = [c for c in reader.connections if c.topic in streams]
+        read: dict[int, int] = {}
         with guard(p, "read the bag's messages"):
             for conn, record_ns, raw in reader.messages(connections=wanted):
                 msg: Any = reader.deserialize(raw, conn.msgtype)
                 if conn.msgtype == MARKER_ARRAY:
                     stamp = marker_stamp(msg)
-                elif conn.msgtype == TF_MESSAGE:
+                elif conn.msgtype == TF_MESSAGE or not hasattr(msg, "header"):
                     stamp = record_ns
                 else:
                     stamp = stamp_ns(msg.header.stamp)
                 streams[conn.topic].items.append((stamp, int(record_ns), msg))
+                read[conn.id] = read.get(conn.id, 0) + 1
+        _check_counts(p, wanted, read, options.allow_partial, report)
     return _Messages(types, counts, plan, streams)
+
+
+def _check_counts(
+    p: Path, connections: list[Any], read: Mapping[int, int], allow: bool, report: Report
+) -> None:
+    """Compare the messages read per topic with the counts of the bag's index or summary: a
+    shortfall is an error, or a warning with ``allow_partial``."""
+    short: dict[str, tuple[int, int]] = {}
+    for conn in connections:
+        expected, got = int(conn.msgcount), read.get(conn.id, 0)
+        if got < expected:
+            had = short.get(conn.topic, (0, 0))
+            short[conn.topic] = (had[0] + got, had[1] + expected)
+    if not short:
+        return
+    text = ", ".join(f"{t}: {g} of {e} messages" for t, (g, e) in sorted(short.items()))
+    if not allow:
+        raise SourceError(
+            f"{p}: read fewer messages than the bag's index holds ({text}); the bag is "
+            "truncated or damaged (--allow-partial uses what could be read)"
+        )
+    report.warn(f"{p}: partial bag: read {text} (--allow-partial)")
 
 
 def _check_sidecar(sidecar: Sidecar, counts: Mapping[str, int], report: Report) -> None:
@@ -268,6 +323,8 @@ def _lidar_mount(
     from ``/tf_static`` that differs from it is worth a warning.
     """
     roles = bag.plan.roles
+    if options.lidar_mount is not None:
+        return dataclasses.replace(robot, lidar_mount=options.lidar_mount)
     if "tf_static" in roles:
         tree = tf_tree((s, m) for s, _, m in bag.streams[roles["tf_static"]].items)
         found = lidar_mount_from_tf(tree, lidar_frame)
@@ -288,7 +345,8 @@ def _lidar_mount(
             )
     elif "scan" in roles and not described:
         report.warn(
-            f"no {options.tf_static_topic}: lidar mount {robot.lidar_mount} (TurtleBot3 default)"
+            f"no {options.tf_static_topic}: lidar mount {robot.lidar_mount} (TurtleBot3 "
+            "default) used; measure the lidar's pose on the robot and pass --lidar-mount X,Y,YAW"
         )
     return robot
 

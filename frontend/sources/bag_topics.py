@@ -66,12 +66,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
 from twinslam.frontend.checks import require_choice, require_positive
 from twinslam.frontend.errors import ConfigError
+from twinslam.frontend.scan_matching import ScanMatchConfig
 from twinslam.frontend.se2 import Pose2
 from twinslam.frontend.types import (
     LandmarkSample,
@@ -215,6 +216,7 @@ class BagOptions:
     lidar_mount: Pose2 | None = None
     allow_partial: bool = False
     allow_stationary: bool = False
+    scan_matching: ScanMatchConfig = field(default_factory=ScanMatchConfig)
 
     def __post_init__(self) -> None:
         if self.lidar_range_max_m is not None:
