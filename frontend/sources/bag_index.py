@@ -254,14 +254,14 @@ def proposed_command(
     if motion == "wheel_pair" and options.robot_yaml is None and has_scan:
         motion = "scan"  # wheel speeds need a robot description: scan matching until then
     if motion is not None:
-        if motion in plan.discovered:
+        if motion in plan.discovered and motion != "scan":
             words += [FLAGS[motion], shlex.quote(plan.motion_topics[motion])]
         if motion == "wheel_pair" and signs is not None and signs != (1, 1):
             words += ["--wheel-signs", ",".join(str(s) for s in signs)]
         name = {"wheels": "wheels", "wheel_pair": "wheels", "odometry": "odom"}.get(motion, motion)
         words += ["--motion", name]
     if has_scan and "tf_static" not in plan.roles and options.lidar_mount is None:
-        words += ["--lidar-mount", "-0.032,0,0"]
+        words.append("--lidar-mount=-0.032,0,0")
     return " ".join(words)
 
 

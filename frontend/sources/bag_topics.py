@@ -168,7 +168,9 @@ WHEEL_UNITS: Mapping[str, float] = {"rad/s": 1.0, "rev/s": 2.0 * math.pi, "m/s":
 #: Words in a topic's name that mark a pose topic as ground truth (a motion-capture system).
 TRUTH_WORDS = ("ground_truth", "groundtruth", "vrpn", "mocap", "vicon", "optitrack", "qualisys")
 #: Roles of which a bag needs at least one.
-MEASUREMENT_ROLES = frozenset({"scan", "wheels", "odometry", "landmarks"})
+MEASUREMENT_ROLES = frozenset(
+    {"scan", "wheels", "odometry", "landmarks", "wheel_pair", "twist", "tf"}
+)
 
 #: A gap is an interval longer than this many median periods of its topic.
 GAP_FACTOR = 5.0
