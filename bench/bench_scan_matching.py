@@ -18,7 +18,7 @@ import numpy as np
 
 from twinslam.frontend.scan_matching import ScanMatchConfig, ScanOdometry
 from twinslam.frontend.se2 import Pose2
-from twinslam.frontend.types import ScanSample, TruthSample
+from twinslam.frontend.types import ScanSample
 from twinslam.sim.run import simulate
 
 

@@ -41,7 +41,9 @@ def _pair(kind: type) -> Any:
         try:
             return [kind(p) for p in parts]
         except ValueError:
-            raise argparse.ArgumentTypeError(f"expected two {kind.__name__}s, got {text!r}") from None
+            raise argparse.ArgumentTypeError(
+                f"expected two {kind.__name__}s, got {text!r}"
+            ) from None
 
     return parse
 
@@ -62,11 +64,15 @@ def add_bag_options(run: argparse.ArgumentParser) -> None:
     for flag, what in _TOPICS.items():
         run.add_argument(flag, help=f"bag: {what}")
     run.add_argument(
-        "--truth-frames", type=_pair(str), metavar="PARENT,CHILD",
+        "--truth-frames",
+        type=_pair(str),
+        metavar="PARENT,CHILD",
         help="bag: the frames of a ground-truth transform on a TF topic (with --truth-topic /tf)",
     )
     run.add_argument(
-        "--wheel-topics", type=_pair(str), metavar="LEFT,RIGHT",
+        "--wheel-topics",
+        type=_pair(str),
+        metavar="LEFT,RIGHT",
         help="bag: two std_msgs Float64/Float32 wheel-speed topics",
     )
     run.add_argument("--wheel-units", choices=("rad/s", "rev/s", "m/s"), help="bag: their unit")
@@ -74,19 +80,26 @@ def add_bag_options(run: argparse.ArgumentParser) -> None:
         "--wheel-signs", type=_pair(int), metavar="SL,SR", help="bag: 1 or -1 per wheel"
     )
     run.add_argument(
-        "--motion", choices=("auto", "wheels", "odom", "twist", "tf", "scan"),
+        "--motion",
+        choices=("auto", "wheels", "odom", "twist", "tf", "scan"),
         help="bag: the motion source (auto: the best the bag has)",
     )
     run.add_argument(
-        "--lidar-mount", type=_mount, metavar="X,Y,YAW",
+        "--lidar-mount",
+        type=_mount,
+        metavar="X,Y,YAW",
         help="bag: the lidar's pose on the robot [m, m, rad] (instead of /tf_static)",
     )
     run.add_argument(
-        "--allow-partial", action="store_true", default=None,
+        "--allow-partial",
+        action="store_true",
+        default=None,
         help="bag: read a truncated or damaged bag as far as it goes (with a warning)",
     )
     run.add_argument(
-        "--allow-stationary", action="store_true", default=None,
+        "--allow-stationary",
+        action="store_true",
+        default=None,
         help="bag: accept a robot that does not move (or a bag without motion)",
     )
 

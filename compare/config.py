@@ -34,8 +34,8 @@ from twinslam.frontend.cylinders import DetectorConfig
 from twinslam.frontend.errors import ConfigError
 from twinslam.frontend.keyframes import KeyframeConfig
 from twinslam.frontend.lines import CompassConfig, LineConfig
-from twinslam.frontend.scan_matching import ScanMatchConfig
 from twinslam.frontend.noise import RangeBearingNoise, VelocityNoise, WheelNoise
+from twinslam.frontend.scan_matching import ScanMatchConfig
 from twinslam.graph.slam import GraphConfig
 from twinslam.sim.scenario import SimNoise
 

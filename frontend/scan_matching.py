@@ -92,7 +92,8 @@ class ScanMatchConfig:
             min_conditioning=self.min_conditioning,
             line_ratio=self.line_ratio,
         )
-        require_positive("scan_matching", **dict(zip(("x", "y", "theta"), self.failed_std)))
+        x, y, theta = self.failed_std
+        require_positive("scan_matching.failed_std", x=x, y=y, theta=theta)
 
 
 def scan_points(scan: ScanSample) -> FloatArray:
@@ -144,9 +145,7 @@ class Match:
     iterations: int
 
 
-def register(
-    points: FloatArray, ref: Reference, init: Pose2, config: ScanMatchConfig
-) -> Match:
+def register(points: FloatArray, ref: Reference, init: Pose2, config: ScanMatchConfig) -> Match:
     """Point-to-line Gauss-Newton of ``points`` onto ``ref`` from ``init`` (module docstring)."""
     x, y, th = init.x, init.y, init.theta
     n = len(points)
@@ -254,9 +253,7 @@ class ScanOdometry:
         self._ref = Reference.of(points, self.config) if len(points) >= 3 else None
         self._key_to_last = Pose2.identity()
         if self._ref is None:
-            self._ref = Reference(
-                np.zeros((0, 2)), np.zeros((0, 2)), cKDTree(np.zeros((1, 2)))
-            )
+            self._ref = Reference(np.zeros((0, 2)), np.zeros((0, 2)), cKDTree(np.zeros((1, 2))))
 
 
 __all__ = ["Match", "Reference", "ScanMatchConfig", "ScanOdometry", "register", "scan_points"]

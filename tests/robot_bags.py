@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 from pathlib import Path
 from typing import Any
@@ -39,8 +40,10 @@ class _Bag:
     def __init__(self, path: Path) -> None:
         self.ros1 = path.suffix == ".bag"
         self.store = get_typestore(Stores.ROS1_NOETIC if self.ros1 else Stores.ROS2_HUMBLE)
-        self.writer: Any = Writer1(path) if self.ros1 else Writer2(
-            path, version=8, storage_plugin=StoragePlugin.MCAP
+        self.writer: Any = (
+            Writer1(path)
+            if self.ros1
+            else Writer2(path, version=8, storage_plugin=StoragePlugin.MCAP)
         )
         self.conns: dict[str, Any] = {}
         self.queue: list[tuple[int, str, Any]] = []
@@ -68,7 +71,9 @@ class _Bag:
             if topic not in self.conns:
                 self.conns[topic] = self.writer.add_connection(topic, kind, typestore=self.store)
             data = (
-                self.store.serialize_ros1(msg, kind) if self.ros1 else self.store.serialize_cdr(msg, kind)
+                self.store.serialize_ros1(msg, kind)
+                if self.ros1
+                else self.store.serialize_cdr(msg, kind)
             )
             self.writer.write(self.conns[topic], ns, data)
         self.writer.close()
@@ -113,18 +118,22 @@ def _simulated(world: str, seed: int, duration_s: float) -> tuple[Recording, Sce
     return rec, sc, simulate_motion(sc, motion_rng)
 
 
-def rplidar_bag(path: Path, *, world: str = "landmark_field", seed: int = 0,
-                duration_s: float = 40.0) -> Recording:
+def rplidar_bag(
+    path: Path, *, world: str = "landmark_field", seed: int = 0, duration_s: float = 40.0
+) -> Recording:
     """Write the RPLidar robot's bag of a simulated run (module docstring); the recording."""
-    rec, sc, _ = _simulated(world, seed, duration_s)
+    rec, _sc, _ = _simulated(world, seed, duration_s)
     bag = _Bag(path)
     rng = np.random.default_rng(seed + 1000)
     for s in rec.of_type(ScanSample):
         ranges = resample(s, int(rng.integers(926, 938)))
-        bag.add(s.stamp_ns, "/sensors/scan", bag.scan(s.stamp_ns, "laser", ranges, s.range_min,
-                                                        s.range_max))
+        bag.add(
+            s.stamp_ns,
+            "/sensors/scan",
+            bag.scan(s.stamp_ns, "laser", ranges, s.range_min, s.range_max),
+        )
     wheels = rec.of_type(WheelSample)
-    for a, b in zip(wheels, wheels[1:], strict=False):
+    for a, b in itertools.pairwise(wheels):
         dt = (b.stamp_ns - a.stamp_ns) / 1e9
         rev_l = (b.left_rad - a.left_rad) / dt / (2 * math.pi)
         rev_r = (b.right_rad - a.right_rad) / dt / (2 * math.pi)
@@ -134,22 +143,25 @@ def rplidar_bag(path: Path, *, world: str = "landmark_field", seed: int = 0,
     return rec
 
 
-def jackal_bag(path: Path, *, world: str = "landmark_field", seed: int = 0,
-               duration_s: float = 40.0) -> Recording:
+def jackal_bag(
+    path: Path, *, world: str = "landmark_field", seed: int = 0, duration_s: float = 40.0
+) -> Recording:
     """Write the Jackal's bag of a simulated run (module docstring); the recording."""
     rec, sc, motion = _simulated(world, seed, duration_s)
     bag = _Bag(path)
     for s in rec.of_type(ScanSample):
-        bag.add(s.stamp_ns, "/scan", bag.scan(s.stamp_ns, "base_laser", s.ranges, s.range_min,
-                                              s.range_max))
+        bag.add(
+            s.stamp_ns,
+            "/scan",
+            bag.scan(s.stamp_ns, "base_laser", s.ranges, s.range_min, s.range_max),
+        )
     source = make_source(sc.command)
     stride = motion.encoder_stride
     dt = motion.step_ns * 1e-9
     vector3 = "geometry_msgs/msg/Vector3"
     for k in range((len(motion.x) - 1) // stride):
         i = k * stride
-        twist = source.twist(i * dt, float(motion.x[i]), float(motion.y[i]),
-                             float(motion.theta[i]))
+        twist = source.twist(i * dt, float(motion.x[i]), float(motion.y[i]), float(motion.theta[i]))
         msg = bag.msg(
             "geometry_msgs/msg/Twist",
             linear=bag.msg(vector3, x=twist.vx, y=0.0, z=0.0),
@@ -161,10 +173,20 @@ def jackal_bag(path: Path, *, world: str = "landmark_field", seed: int = 0,
         pose = bag.msg(
             "geometry_msgs/msg/Pose",
             position=bag.msg("geometry_msgs/msg/Point", x=p.x, y=p.y, z=0.0),
-            orientation=bag.msg("geometry_msgs/msg/Quaternion", x=0.0, y=0.0,
-                                z=math.sin(p.theta / 2), w=math.cos(p.theta / 2)),
+            orientation=bag.msg(
+                "geometry_msgs/msg/Quaternion",
+                x=0.0,
+                y=0.0,
+                z=math.sin(p.theta / 2),
+                w=math.cos(p.theta / 2),
+            ),
         )
-        bag.add(t.stamp_ns, VRPN, bag.msg("geometry_msgs/msg/PoseStamped",
-                                          header=bag.hdr(t.stamp_ns, "world"), pose=pose))
+        bag.add(
+            t.stamp_ns,
+            VRPN,
+            bag.msg(
+                "geometry_msgs/msg/PoseStamped", header=bag.hdr(t.stamp_ns, "world"), pose=pose
+            ),
+        )
     bag.write()
     return rec

@@ -376,7 +376,8 @@ def test_scans_keep_beam_counts_and_range_max_is_clamped_to_the_sensor(tmp_path:
         ("/scan", 2, _scan(300 * MS, [1.0, 5.0, 2.0], range_max=100.0)),
         ("/scan", 3, _scan(200 * MS, [np.nan, 1.5, 1.5, 1.5, 1.5], range_max=100.0)),
     ]
-    rec = read_bag(_raw_bag(tmp_path / "scans", msgs), BagOptions(lidar_range_max_m=3.5, allow_stationary=True))
+    options = BagOptions(lidar_range_max_m=3.5, allow_stationary=True)
+    rec = read_bag(_raw_bag(tmp_path / "scans", msgs), options)
     scans = rec.of_type(ScanSample)
     assert [len(s.ranges) for s in scans] == [4, 5, 3]  # sorted by stamp
     assert all(s.range_max == 3.5 for s in scans)

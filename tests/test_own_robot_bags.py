@@ -71,8 +71,20 @@ def test_jackal_scan_matching_beats_the_commanded_twist_against_mocap(
     ates = {}
     for motion in ("scan", "twist"):
         out = tmp_path / motion
-        args = ["run", "--bag", str(bag), "--truth-topic", VRPN, "--motion", motion,
-                "--lidar-mount=-0.032,0,0", "--out", str(out), "--no-progress", "--no-batch"]
+        args = [
+            "run",
+            "--bag",
+            str(bag),
+            "--truth-topic",
+            VRPN,
+            "--motion",
+            motion,
+            "--lidar-mount=-0.032,0,0",
+            "--out",
+            str(out),
+            "--no-progress",
+            "--no-batch",
+        ]
         assert main(args) == 0
         ates[motion] = _ate(out, "odometry")
         assert _ate(out, "ekf") < ates[motion]
@@ -149,10 +161,28 @@ def test_every_bag_flag_round_trips_through_config_yaml(tmp_path: Path) -> None:
     out = tmp_path / "o"
     pair = "/actuators/esc/wheel_velocity_axis0,/actuators/esc/wheel_velocity_axis1"
     args = [
-        "run", "--bag", str(bag), "--scan-topic", "/sensors/scan", "--wheel-topics", pair,
-        "--wheel-units", "rev/s", "--wheel-signs", "1,-1", "--motion", "wheels",
-        "--robot-yaml", str(robot), "--lidar-mount=-0.032,0,0.1", "--allow-partial",
-        "--allow-stationary", "--out", str(out), "--no-progress", "--no-batch",
+        "run",
+        "--bag",
+        str(bag),
+        "--scan-topic",
+        "/sensors/scan",
+        "--wheel-topics",
+        pair,
+        "--wheel-units",
+        "rev/s",
+        "--wheel-signs",
+        "1,-1",
+        "--motion",
+        "wheels",
+        "--robot-yaml",
+        str(robot),
+        "--lidar-mount=-0.032,0,0.1",
+        "--allow-partial",
+        "--allow-stationary",
+        "--out",
+        str(out),
+        "--no-progress",
+        "--no-batch",
     ]
     assert main(args) == 0
     src = load_config(out / "config.yaml").source
@@ -161,17 +191,24 @@ def test_every_bag_flag_round_trips_through_config_yaml(tmp_path: Path) -> None:
     assert src.lidar_mount == (-0.032, 0.0, 0.1)
     assert (src.allow_partial, src.allow_stationary) == (True, True)
     again = tmp_path / "again"
-    assert main(["run", "--config", str(out / "config.yaml"), "--out", str(again),
-                 "--no-progress"]) == 0
+    assert (
+        main(["run", "--config", str(out / "config.yaml"), "--out", str(again), "--no-progress"])
+        == 0
+    )
     assert load_config(again / "config.yaml") == load_config(out / "config.yaml")
     # the topic flags the bag lacks: refused by the reader, but saved and read back the same
     source = SourceConfig(
-        bag=str(bag), joint_topic="/js", landmark_topic="/lm", twist_topic="/cmd",
-        truth_topic="/tf", truth_frames=("world", "robot"),
+        bag=str(bag),
+        joint_topic="/js",
+        landmark_topic="/lm",
+        twist_topic="/cmd",
+        truth_topic="/tf",
+        truth_frames=("world", "robot"),
     )
     config = config_for(source)
     path = tmp_path / "c.yaml"
     path.write_text(config_to_yaml(config))
     assert load_config(path).source == source
-    assert main(["run", "--bag", str(bag), "--joint-topic", "/js", "--out",
-                 str(tmp_path / "x")]) == 2
+    assert (
+        main(["run", "--bag", str(bag), "--joint-topic", "/js", "--out", str(tmp_path / "x")]) == 2
+    )

@@ -16,13 +16,14 @@ from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
 from twinslam.frontend.errors import SourceError, TwinslamError
-from twinslam.frontend.sources.bag_sidecar import find_sidecar
 from twinslam.frontend.sources.bag_roles import FLAGS, Plan, plan_roles
+from twinslam.frontend.sources.bag_sidecar import find_sidecar
 from twinslam.frontend.sources.bag_topics import EXPECTED_TYPES, ROLE_TEXT, BagOptions
 from twinslam.frontend.types import NS_PER_S
 
@@ -155,7 +156,8 @@ def bag_info(path: Path | str, options: BagOptions | None = None) -> BagInfo:
             "truncated or damaged (run refuses it; --allow-partial uses what can be read)"
         )
     for role in plan.ambiguous:
-        notes.append(f"several candidates for {ROLE_TEXT.get(role, role)}: {plan.choose_text(role)}")
+        what = ROLE_TEXT.get(role, role)
+        notes.append(f"several candidates for {what}: {plan.choose_text(role)}")
     pair = plan.wheel_pair
     if pair is not None:
         sign_text = ",".join(str(v) for v in signs or (1, 1))
@@ -207,7 +209,7 @@ def _shortfall(reader: AnyReader) -> dict[str, tuple[int, int]]:
     try:
         for conn, _, _ in reader.messages():
             read[conn.id] = read.get(conn.id, 0) + 1
-    except Exception:  # a damaged chunk ends the pass: what was read counts  # noqa: BLE001
+    except Exception:  # a damaged chunk ends the pass: what was read counts
         logger.debug("reading stopped early", exc_info=True)
     short: dict[str, tuple[int, int]] = {}
     for conn in reader.connections:
@@ -227,7 +229,8 @@ def _wheel_signs(reader: AnyReader, plan: Plan) -> tuple[int, int] | None:
     values: dict[str, list[float]] = {pair[0]: [], pair[1]: []}
     conns = [c for c in reader.connections if c.topic in values]
     for conn, _, raw in reader.messages(connections=conns):
-        values[conn.topic].append(float(reader.deserialize(raw, conn.msgtype).data))
+        msg: Any = reader.deserialize(raw, conn.msgtype)
+        values[conn.topic].append(float(msg.data))
     n = min(len(values[pair[0]]), len(values[pair[1]]))
     if n == 0:
         return None

@@ -60,7 +60,8 @@ def wheel_pair_samples(
     factor = options.wheel_rad_per_unit(robot.wheel_radius_m)
     sl, sr = (float(s) * factor for s in options.wheel_signs)
     events = sorted(
-        [(t, 0, float(m.data) * sl) for t, m in left] + [(t, 1, float(m.data) * sr) for t, m in right]
+        [(t, 0, float(m.data) * sl) for t, m in left]
+        + [(t, 1, float(m.data) * sr) for t, m in right]
     )
     if not events:
         return []
@@ -81,9 +82,7 @@ def wheel_pair_samples(
     return out
 
 
-def twist_samples(
-    items: Sequence[tuple[int, Any]], msgtype: str
-) -> list[VelocitySample]:
+def twist_samples(items: Sequence[tuple[int, Any]], msgtype: str) -> list[VelocitySample]:
     """Twist or TwistStamped messages -> body velocities ``(linear.x, angular.z)``."""
     out: list[VelocitySample] = []
     for s, m in items:
@@ -137,7 +136,8 @@ def travelled(
     if samples and isinstance(samples[0], WheelSample):
         r, b = robot.wheel_radius_m, robot.track_width_m
         for a, c in itertools.pairwise(samples):
-            assert isinstance(a, WheelSample) and isinstance(c, WheelSample)
+            assert isinstance(a, WheelSample)
+            assert isinstance(c, WheelSample)
             dl, dr = c.left_rad - a.left_rad, c.right_rad - a.right_rad
             distance += abs(r * (dl + dr) / 2.0)
             rotation += abs(r * (dr - dl) / b)

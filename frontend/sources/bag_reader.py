@@ -39,15 +39,14 @@ from twinslam.frontend.sources.bag_decode import (
     stamp_ns,
     truth_samples,
 )
-from twinslam.frontend.sources.bag_motion import tf_poses, truth_from_tf
 from twinslam.frontend.sources.bag_index import (
     guard,
     open_bag,
     storage_name,
     topic_types,
 )
+from twinslam.frontend.sources.bag_motion import tf_poses, truth_from_tf
 from twinslam.frontend.sources.bag_motion_plan import check_motion, motion_samples
-from twinslam.frontend.sources.bag_roles import Plan, plan_roles
 from twinslam.frontend.sources.bag_robot import (
     RobotYaml,
     lidar_mount_from_tf,
@@ -55,6 +54,7 @@ from twinslam.frontend.sources.bag_robot import (
     same_pose,
     tf_tree,
 )
+from twinslam.frontend.sources.bag_roles import MOTION_ROLE_NAMES, Plan, plan_roles
 from twinslam.frontend.sources.bag_sidecar import Sidecar, find_sidecar, load_sidecar, sidecar_path
 from twinslam.frontend.sources.bag_topics import (
     EXPECTED_TYPES,
@@ -67,7 +67,6 @@ from twinslam.frontend.sources.bag_topics import (
     TF_MESSAGE,
     BagOptions,
 )
-from twinslam.frontend.sources.bag_roles import MOTION_ROLE_NAMES
 from twinslam.frontend.types import (
     Recording,
     RobotDescription,

@@ -139,7 +139,9 @@ def plan_roles(topics: Mapping[str, str | None], options: BagOptions) -> Plan:
             msgtype = topics[topic] or "(several types)"
             if msgtype not in EXPECTED_TYPES[role]:
                 wrong[role] = (topic, msgtype)
-            elif role == "truth" and msgtype == EXPECTED_TYPES["tf"][0] and not options.truth_frames:
+            elif (
+                role == "truth" and msgtype == EXPECTED_TYPES["tf"][0] and not options.truth_frames
+            ):
                 missing[role] = f"{topic} (a TF topic: give the frames with --truth-frames)"
             else:
                 roles[role] = topic
@@ -151,9 +153,7 @@ def plan_roles(topics: Mapping[str, str | None], options: BagOptions) -> Plan:
             continue
         taken = set(roles.values())
         if role == "truth":
-            found = [
-                t for t in _topics_of(topics, _POSES, taken) if _truth_like(t) and t != topic
-            ]
+            found = [t for t in _topics_of(topics, _POSES, taken) if _truth_like(t) and t != topic]
         elif role == "odometry":
             found = [t for t in _topics_of(topics, (ODOMETRY,), taken) if not _truth_like(t)]
         elif role == "landmarks":
