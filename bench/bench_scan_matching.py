@@ -17,7 +17,7 @@ import time
 import numpy as np
 
 from twinslam.frontend.scan_matching import ScanMatchConfig, ScanOdometry
-from twinslam.frontend.se2 import Pose2
+from twinslam.frontend.se2 import Pose2, wrap_angle
 from twinslam.frontend.types import ScanSample
 from twinslam.sim.run import simulate
 
@@ -51,7 +51,7 @@ def run(world: str, seed: int, duration_s: float | None) -> dict[str, float]:
         "length_m": length,
         "final_error_m": err,
         "drift_percent": 100.0 * err / max(length, 1e-9),
-        "heading_error_deg": math.degrees(abs(pose.theta - prev_true.theta)),
+        "heading_error_deg": math.degrees(abs(wrap_angle(pose.theta - prev_true.theta))),
         "failed": float(sum(odo.failures.values())),
         "ms_per_scan": 1e3 * elapsed / len(scans),
         "scans": float(len(scans)),

@@ -157,7 +157,8 @@ def register(points: FloatArray, ref: Reference, init: Pose2, config: ScanMatchC
     used = 0
     converged = False
     it = 0
-    previous_cost = math.inf
+    previous: FloatArray | None = None
+    recent: list[float] = []
     for it in range(1, config.max_iterations + 1):  # noqa: B007 (iterations reported)
         c, s = math.cos(th), math.sin(th)
         px, py = points[:, 0], points[:, 1]
@@ -185,15 +186,25 @@ def register(points: FloatArray, ref: Reference, init: Pose2, config: ScanMatchC
             break
         x, y, th = x + delta[0], y + delta[1], th + delta[2]
         step = max(math.hypot(delta[0], delta[1]), abs(delta[2]))
-        cost = float(np.sum(w * r * r)) / used
-        # converged: a negligible step, or a cost that no longer falls while the nearest
-        # neighbours switch back and forth between two sets (steps of a few tenths of a mm)
-        if step < config.tolerance or (
-            abs(previous_cost - cost) <= 1e-3 * cost and step < 100 * config.tolerance
-        ):
+        if step < config.tolerance:
             converged = True
             break
-        previous_cost = cost
+        # a two-cycle: the nearest neighbours of a few points switch back and forth between two
+        # sets, and the steps alternate in sign; the solution is between the two poses
+        if (
+            previous is not None
+            and step < 100 * config.tolerance
+            and float(np.abs(delta + previous).max()) < 0.1 * step
+        ):
+            x, y, th = x - delta[0] / 2, y - delta[1] / 2, th - delta[2] / 2
+            converged = True
+            break
+        previous = delta
+        recent = [*recent[-4:], step]
+        # a longer cycle whose steps all stay below a millimetre: converged to that amplitude
+        if len(recent) == 5 and max(recent) < 100 * config.tolerance:
+            converged = True
+            break
     pose = Pose2(x, y, th)
     fraction = used / n
     if not converged:
