@@ -5,6 +5,7 @@ Commands::
     twinslam run (--world NAME | --config FILE | --bag PATH | --mrclam DIR --robot N|all) ...
     twinslam simulate --world NAME [--seed N] [--out run.mcap] [--storage mcap|sqlite3]
     twinslam bag-info PATH
+    twinslam calibrate --bag PATH --out robot.yaml [--wheel-units rev/s]
     twinslam demo [--out DIR]
     twinslam --version
 
@@ -24,7 +25,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Final
 
-from twinslam.compare import __version__
+from twinslam.compare import __version__, cli_calibrate
 from twinslam.compare.cli_bag import add_bag_options, bag_flags, given_flags
 from twinslam.frontend.errors import ConfigError, InputError, TwinslamError
 
@@ -111,6 +112,7 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--out", type=Path, help="write the recording as a bag (e.g. run.mcap)")
     sim.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap")
 
+    cli_calibrate.add_parser(sub)
     info = sub.add_parser("bag-info", help="list a bag's topics and what the reader would use")
     info.add_argument("path", type=Path)
 
@@ -503,7 +505,13 @@ def cmd_bag_info(a: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = {"run": cmd_run, "simulate": cmd_simulate, "bag-info": cmd_bag_info, "demo": cmd_demo}
+COMMANDS = {
+    "run": cmd_run,
+    "simulate": cmd_simulate,
+    "bag-info": cmd_bag_info,
+    "demo": cmd_demo,
+    "calibrate": cli_calibrate.command,
+}
 
 
 class _Terminated(BaseException):

@@ -6,6 +6,7 @@ the bag flags' round trip through config.yaml."""
 from __future__ import annotations
 
 import json
+import re
 import shlex
 from pathlib import Path
 
@@ -18,6 +19,8 @@ from twinslam.compare.config import load_config
 from twinslam.frontend.sources.rosbag import bag_info, read_bag
 
 DURATION_S = 20.0
+#: long enough for the commanded twist's dead reckoning to drift away from the executed motion
+JACKAL_DURATION_S = 40.0
 
 
 def _path_length(xy: np.ndarray) -> float:
@@ -65,7 +68,7 @@ def test_jackal_scan_matching_beats_the_commanded_twist_against_mocap(
     tmp_path: Path, name: str
 ) -> None:
     bag = tmp_path / name
-    jackal_bag(bag, duration_s=DURATION_S)
+    jackal_bag(bag, duration_s=JACKAL_DURATION_S)
     info = bag_info(bag)
     assert info.roles["truth"] == VRPN
     ates = {}
@@ -88,8 +91,7 @@ def test_jackal_scan_matching_beats_the_commanded_twist_against_mocap(
         assert main(args) == 0
         ates[motion] = _ate(out, "odometry")
         assert _ate(out, "ekf") < ates[motion]
-    # the measured ratio (see the report) is about 2-4x on these runs; the issue asks for 5x
-    assert ates["scan"] * 2 < ates["twist"]
+    assert ates["scan"] * 5 <= ates["twist"]
     warnings = json.loads((tmp_path / "twist" / "metrics.json").read_text())
     assert "commanded, not measured" in json.dumps(warnings)
 
@@ -212,3 +214,41 @@ def test_every_bag_flag_round_trips_through_config_yaml(tmp_path: Path) -> None:
     assert (
         main(["run", "--bag", str(bag), "--joint-topic", "/js", "--out", str(tmp_path / "x")]) == 2
     )
+
+
+def test_calibrate_recovers_the_wheel_radius_and_the_flipped_sign(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bag = tmp_path / "rplidar"
+    rec = rplidar_bag(bag, duration_s=DURATION_S)
+    robot_yaml = tmp_path / "robot.yaml"
+    args = [
+        "calibrate",
+        "--bag",
+        str(bag),
+        "--out",
+        str(robot_yaml),
+        "--wheel-units",
+        "rev/s",
+        "--lidar-mount=-0.032,0,0",
+    ]
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    from twinslam.frontend.sources.rosbag import load_robot_yaml
+
+    fitted = load_robot_yaml(robot_yaml).robot
+    assert fitted.wheel_radius_m == pytest.approx(rec.robot.wheel_radius_m, rel=0.02)
+    # the track from a short recording with few turns: right within its stated uncertainty
+    found = re.search(r"track ([0-9.]+) \+- ([0-9.]+) m", out)
+    assert found is not None
+    track, track_std = float(found[1]), float(found[2])
+    assert track == pytest.approx(fitted.track_width_m, abs=1e-4)
+    assert abs(track - rec.robot.track_width_m) < 3 * track_std
+    command = next(line for line in out.splitlines() if line.startswith("command: "))
+    assert "--wheel-signs 1,-1" in command
+    run = shlex.split(command.removeprefix("command: "))[1:]
+    result = tmp_path / "wheels"
+    assert main([*run, "--out", str(result), "--no-progress", "--no-batch"]) == 0
+    truth = np.array([[s.pose.x, s.pose.y] for s in rec.truth()])
+    est = np.loadtxt(result / "trajectories" / "odometry.tum")[:, 1:3]
+    assert _path_length(est) == pytest.approx(_path_length(truth), rel=0.02)
