@@ -25,13 +25,15 @@ min_conditioning``) marks the increment as failed; it then keeps the constant-ve
 prediction and gets ``failed_std`` as its standard deviation, and the keyframe restarts at the
 scan.  :attr:`ScanOdometry.failures` counts them.
 
-Why this ICP and not a library (measured by ``bench/bench_scan_matching.py`` on the simulator's
-360-beam scans with 1 cm noise and their ground truth): small_gicp and kiss-icp are
-3-D registration libraries; on planar scans they need the points lifted to 3-D and their
-voxel/covariance estimation tuned for dense 3-D clouds, and kiss-icp's constant-velocity
-deskewing pipeline assumes 10 Hz spinning lidars.  The point-to-line ICP here is a few dozen
-lines on scipy, gives the 3x3 Hessian the covariance needs directly, and met the targets there
-(drift and ms per scan in ``docs/bags.md``).
+Why this ICP and not a library: ``bench/bench_scan_libraries.py`` ran it, small_gicp's GICP
+(the planar points lifted to three layers so that walls are surfaces, matched to the same
+keyframes) and kiss-icp (its own local map) on the simulator's 360-beam scans with 1 cm noise,
+``landmark_field`` for 80 s, seeds 0, 1 and 3: final position error 0.11, 0.04, 0.24 % of the
+distance at 3.1-3.8 ms per scan here; 0.15, 0.09, 0.04 % at 5.8-6.2 ms for small_gicp;
+0.18, 0.31, 0.33 % at 3.3-3.9 ms for kiss-icp (two cores shared with other work).  The
+accuracy is alike; this one is the fastest, needs no dependency beyond scipy, and its 3x3
+planar Hessian is the covariance both back ends weigh, where the libraries estimate a 6-DoF
+pose whose roll, pitch and height a planar scan does not constrain.
 """
 
 from __future__ import annotations
