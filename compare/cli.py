@@ -305,6 +305,8 @@ def _run_one(config: RunConfig, out: Path, a: argparse.Namespace) -> Evaluation:
     if getattr(a, "export_bag", None) is not None:
         _export(evaluation, a.export_bag)
     print(_summary(evaluation))
+    for line in evaluation.metrics()["clutter"]:
+        print(f"twinslam: warning: {line}", file=sys.stderr)
     for name, error in evaluation.run.failures.items():
         first = error.strip().splitlines()[0] if error.strip() else error
         print(f"twinslam: {name} failed and was dropped: {first}", file=sys.stderr)

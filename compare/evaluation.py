@@ -109,6 +109,11 @@ class Evaluation:
             "notes": list(run.notes) + [e.note for e in self.estimators.values() if e.note],
             "warnings": list(run.metadata.get("warnings", [])),
         }
+        from twinslam.compare.self_metrics import clutter_warnings, without_truth
+
+        out["without_truth"] = without_truth(self)
+        out["clutter"] = clutter_warnings(out["without_truth"])
+        out["notes"] += out["clutter"]
         cleaned: dict[str, Any] = _clean(out)
         return cleaned
 

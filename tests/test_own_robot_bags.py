@@ -57,6 +57,11 @@ def test_rplidar_bag_info_proposes_the_command_and_run_follows_the_path(
     for name in ("odometry", "ekf"):
         est = np.loadtxt(out / "trajectories" / f"{name}.tum")[:, 1:3]
         assert _path_length(est) == pytest.approx(_path_length(truth), rel=0.02)
+    metrics = json.loads((out / "metrics.json").read_text())
+    own = metrics["without_truth"]["odometry"]["path_length_m"]
+    assert own == pytest.approx(_path_length(truth), rel=0.02)  # without ground truth
+    assert metrics["without_truth"]["ekf"]["reobservation_ratio"] > 1.0
+    assert metrics["clutter"] == []
     saved = load_config(out / "config.yaml")
     assert saved.source.motion == "scan"
     assert saved.sensor == "lidar"
@@ -252,3 +257,29 @@ def test_calibrate_recovers_the_wheel_radius_and_the_flipped_sign(
     truth = np.array([[s.pose.x, s.pose.y] for s in rec.truth()])
     est = np.loadtxt(result / "trajectories" / "odometry.tum")[:, 1:3]
     assert _path_length(est) == pytest.approx(_path_length(truth), rel=0.02)
+
+
+def test_clutter_is_named_and_a_reobserved_map_is_not() -> None:
+    from twinslam.compare.self_metrics import clutter_warnings
+
+    def entry(landmarks: int, once: float, ratio: float) -> dict[str, float | int]:
+        return {
+            "landmarks": landmarks,
+            "seen_once_fraction": once,
+            "reobservation_ratio": ratio,
+            "landmarks_per_m": landmarks / 10.0,
+        }
+
+    lines = clutter_warnings(
+        {
+            "ekf": entry(162, 0.8, 0.3),  # most seen once
+            "graph": entry(30, 0.2, 0.5),  # more created than re-observed
+            "odometry": entry(0, 0.0, 0.0),
+            "graph_batch": entry(14, 0.07, 111.0),  # a map of landmarks seen again and again
+        }
+    )
+    assert len(lines) == 2
+    assert "162 landmarks" in lines[0]
+    assert "80 % seen once" in lines[0]
+    assert "0.50 re-observations per new landmark" in lines[1]
+    assert all("corner landmarks" in line for line in lines)
