@@ -30,7 +30,7 @@ def _bag(config: RunConfig) -> SourceAdapter:
     from twinslam.frontend.sources.bag_source import bag_source
 
     assert config.source.bag is not None
-    return bag_source(config.source, config.scan_matching)
+    return bag_source(config.source, config.scan_matching, config.sensor)
 
 
 def _mrclam(config: RunConfig) -> SourceAdapter:

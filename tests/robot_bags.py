@@ -34,7 +34,7 @@ RIGHT = "/actuators/esc/wheel_velocity_axis1"
 VRPN = "/vrpn_client_node/jackal/pose"
 
 
-class _Bag:
+class PlainBag:
     """One writer for ROS 1 (``.bag``) and ROS 2 (a folder) bags of plain messages."""
 
     def __init__(self, path: Path) -> None:
@@ -123,7 +123,7 @@ def rplidar_bag(
 ) -> Recording:
     """Write the RPLidar robot's bag of a simulated run (module docstring); the recording."""
     rec, _sc, _ = _simulated(world, seed, duration_s)
-    bag = _Bag(path)
+    bag = PlainBag(path)
     rng = np.random.default_rng(seed + 1000)
     for s in rec.of_type(ScanSample):
         ranges = resample(s, int(rng.integers(926, 938)))
@@ -148,7 +148,7 @@ def jackal_bag(
 ) -> Recording:
     """Write the Jackal's bag of a simulated run (module docstring); the recording."""
     rec, sc, motion = _simulated(world, seed, duration_s)
-    bag = _Bag(path)
+    bag = PlainBag(path)
     for s in rec.of_type(ScanSample):
         bag.add(
             s.stamp_ns,

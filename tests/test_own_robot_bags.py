@@ -6,6 +6,7 @@ the bag flags' round trip through config.yaml."""
 from __future__ import annotations
 
 import json
+import math
 import re
 import shlex
 from pathlib import Path
@@ -13,9 +14,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.robot_bags import VRPN, jackal_bag, rplidar_bag
+from tests.robot_bags import VRPN, PlainBag, jackal_bag, rplidar_bag
 from twinslam.compare.cli import main
 from twinslam.compare.config import load_config
+from twinslam.frontend.errors import SourceError
 from twinslam.frontend.sources.rosbag import bag_info, read_bag
 
 DURATION_S = 20.0
@@ -120,10 +122,8 @@ def test_no_motion_and_a_stationary_robot_are_refused_with_the_fix(
     args = ["run", "--bag", str(bag), "--motion", "tf", "--out", str(tmp_path / "o")]
     _expect_error(args, capsys, "no motion source", "--allow-stationary")
     # a wheel-speed pair that reads zero all along: the robot never moves
-    from tests.robot_bags import _Bag
-
     still = tmp_path / "still"
-    writer = _Bag(still)
+    writer = PlainBag(still)
     for k in range(50):
         for topic in ("/wheel_left", "/wheel_right"):
             writer.add(k * 50_000_000, topic, writer.msg("std_msgs/msg/Float64", data=0.0))
@@ -283,3 +283,64 @@ def test_clutter_is_named_and_a_reobserved_map_is_not() -> None:
     assert "80 % seen once" in lines[0]
     assert "0.50 re-observations per new landmark" in lines[1]
     assert all("corner landmarks" in line for line in lines)
+
+
+def _tf(bag: PlainBag, ns: int, parent: str, child: str, x: float, yaw: float) -> object:
+    vector = bag.msg("geometry_msgs/msg/Vector3", x=x, y=0.0, z=0.0)
+    rotation = bag.msg(
+        "geometry_msgs/msg/Quaternion", x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2)
+    )
+    transform = bag.msg("geometry_msgs/msg/Transform", translation=vector, rotation=rotation)
+    stamped = bag.msg(
+        "geometry_msgs/msg/TransformStamped",
+        header=bag.hdr(ns, parent),
+        child_frame_id=child,
+        transform=transform,
+    )
+    return bag.msg("tf2_msgs/msg/TFMessage", transforms=[stamped])
+
+
+def test_motion_from_tf_and_mocap_truth_from_a_tf_frame_pair(tmp_path: Path) -> None:
+    from twinslam.frontend.sources.rosbag import BagOptions
+    from twinslam.frontend.types import TruthSample, VelocitySample
+
+    path = tmp_path / "tf"
+    bag = PlainBag(path)
+    for k in range(40):
+        ns = k * 50_000_000
+        bag.add(ns, "/tf", _tf(bag, ns, "odom", "base_link", 0.01 * k, 0.0))
+        bag.add(ns + 1, "/tf", _tf(bag, ns, "world", "robot", 1.0 + 0.0105 * k, 0.002 * k))
+    bag.write()
+    rec = read_bag(path, BagOptions(truth_topic="/tf", truth_frames=("world", "robot")))
+    assert rec.metadata["bag"]["motion"] == "tf"
+    velocities = rec.of_type(VelocitySample)
+    assert len(velocities) == 40
+    assert velocities[5].v_m_s == pytest.approx(0.2, abs=1e-6)  # 1 cm per 50 ms
+    truth = rec.of_type(TruthSample)
+    assert len(truth) == 40
+    assert truth[-1].pose.x == pytest.approx(1.0 + 0.0105 * 39)
+    assert truth[-1].pose.theta == pytest.approx(0.002 * 39)
+    with pytest.raises(SourceError, match=r"no transform world -> jackal"):
+        read_bag(path, BagOptions(truth_topic="/tf", truth_frames=("world", "jackal")))
+
+
+def test_two_scan_topics_are_ambiguous_and_the_flags_are_named(tmp_path: Path) -> None:
+    path = tmp_path / "two"
+    bag = PlainBag(path)
+    for k in range(3):
+        ranges = np.full(360, 2.0)
+        for topic in ("/front/scan", "/rear/scan"):
+            bag.add(k * 10**8, topic, bag.scan(k * 10**8, "laser", ranges, 0.1, 10.0))
+    bag.write()
+    with pytest.raises(SourceError, match=r"--scan-topic /front/scan or --scan-topic /rear/scan"):
+        read_bag(path)
+    assert "--scan-topic /front/scan or --scan-topic /rear/scan" in " ".join(bag_info(path).notes)
+
+
+def test_a_run_without_anything_for_its_sensor_is_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bag = tmp_path / "j"
+    jackal_bag(bag, duration_s=4.0)
+    args = ["run", "--bag", str(bag), "--sensor", "fake", "--out", str(tmp_path / "o")]
+    _expect_error(args, capsys, "--sensor fake needs landmark observations", "--sensor lidar")

@@ -6,10 +6,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
 
+from twinslam.frontend.errors import SourceError
 from twinslam.frontend.scan_matching import ScanMatchConfig
 from twinslam.frontend.se2 import Pose2
 from twinslam.frontend.sources.rosbag import BagOptions, read_bag
-from twinslam.frontend.types import Recording
+from twinslam.frontend.types import LandmarkSample, Recording, ScanSample
 
 #: Source fields passed to :class:`BagOptions` under the same name.
 _SAME_NAME = (
@@ -40,6 +41,7 @@ class BagSource:
     lidar_mount: tuple[float, float, float] | None = None
     duration_s: float | None = None
     scan_matching: ScanMatchConfig = field(default_factory=ScanMatchConfig)
+    sensor: str | None = None
 
     #: a robot's own building: the first wall seen sets the compass reference
     compass_reference_rad: ClassVar[float | None] = None
@@ -66,7 +68,22 @@ class BagSource:
         return BagOptions(scan_matching=self.scan_matching, **given)
 
     def load(self) -> Recording:
-        return read_bag(self.path, self.options()).first(self.duration_s)
+        """The recording; refused when it has nothing for the run's sensor to observe (a run
+        without observations would only be dead reckoning, reported as SLAM)."""
+        recording = read_bag(self.path, self.options()).first(self.duration_s)
+        scans = bool(recording.of_type(ScanSample))
+        if self.sensor == "fake" and not recording.of_type(LandmarkSample):
+            hint = "use --sensor lidar for its scans" if scans else "it has no scans either"
+            raise SourceError(
+                f"{self.path}: --sensor fake needs landmark observations "
+                f"(visualization_msgs/MarkerArray, --landmark-topic) and the bag has none; {hint}"
+            )
+        if self.sensor == "lidar" and not scans:
+            raise SourceError(
+                f"{self.path}: --sensor lidar needs sensor_msgs/LaserScan messages and the bag "
+                "has none (--scan-topic names the topic)"
+            )
+        return recording
 
     @property
     def run_name(self) -> str:
@@ -77,8 +94,8 @@ class BagSource:
         return f"bag {self.path}"
 
 
-def bag_source(source: Any, scan_matching: ScanMatchConfig) -> BagSource:
-    """The adapter of a source configuration (``source.bag`` set)."""
+def bag_source(source: Any, scan_matching: ScanMatchConfig, sensor: str | None = None) -> BagSource:
+    """The adapter of a source configuration (``source.bag`` set), for a run with ``sensor``."""
     given = {name: getattr(source, name) for name in _SAME_NAME}
     return BagSource(
         source.bag,
@@ -87,4 +104,5 @@ def bag_source(source: Any, scan_matching: ScanMatchConfig) -> BagSource:
         source.lidar_mount,
         source.duration_s,
         scan_matching,
+        sensor,
     )
