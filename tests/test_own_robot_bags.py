@@ -154,8 +154,18 @@ def test_damaged_bags_exit_2_with_one_line(
     args = ["run", "--bag", str(bag), "--truth-topic", VRPN, "--out", str(tmp_path / "o")]
     last = _expect_error(args, capsys, str(bag))
     assert "Traceback" not in last
-    assert main(["bag-info", str(bag)]) in (0, 2)
-    capsys.readouterr()
+    code = main(["bag-info", str(bag)])
+    listing = capsys.readouterr()
+    if damage in ("junk", "truncated") and code == 0:  # the index is readable: the shortfall
+        assert "of the index's" in listing.out
+    else:
+        assert code == 2
+        assert listing.err.count("\n") == 1
+    if damage == "junk":  # the messages before the damage, with the figures as a warning
+        out = tmp_path / "partial"
+        assert main([*args[:-1], str(out), "--allow-partial", "--no-batch"]) == 0
+        warnings = json.loads((out / "metrics.json").read_text())["warnings"]
+        assert any("partial bag" in w and "of 31 messages" in w for w in warnings)
 
 
 def test_every_bag_flag_round_trips_through_config_yaml(tmp_path: Path) -> None:

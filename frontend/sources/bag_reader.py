@@ -258,17 +258,22 @@ def _read_messages(p: Path, options: BagOptions, report: Report) -> _Messages:
         streams = {topic: Stream(topic) for topic in used if topic in types}
         wanted = [c for c in reader.connections if c.topic in streams]
         read: dict[int, int] = {}
-        with guard(p, "read the bag's messages"):
-            for conn, record_ns, raw in reader.messages(connections=wanted):
-                msg: Any = reader.deserialize(raw, conn.msgtype)
-                if conn.msgtype == MARKER_ARRAY:
-                    stamp = marker_stamp(msg)
-                elif conn.msgtype == TF_MESSAGE or not hasattr(msg, "header"):
-                    stamp = record_ns
-                else:
-                    stamp = stamp_ns(msg.header.stamp)
-                streams[conn.topic].items.append((stamp, int(record_ns), msg))
-                read[conn.id] = read.get(conn.id, 0) + 1
+        try:
+            with guard(p, "read the bag's messages"):
+                for conn, record_ns, raw in reader.messages(connections=wanted):
+                    msg: Any = reader.deserialize(raw, conn.msgtype)
+                    if conn.msgtype == MARKER_ARRAY:
+                        stamp = marker_stamp(msg)
+                    elif conn.msgtype == TF_MESSAGE or not hasattr(msg, "header"):
+                        stamp = record_ns
+                    else:
+                        stamp = stamp_ns(msg.header.stamp)
+                    streams[conn.topic].items.append((stamp, int(record_ns), msg))
+                    read[conn.id] = read.get(conn.id, 0) + 1
+        except SourceError as exc:
+            if not options.allow_partial:
+                raise
+            report.warn(f"{exc} (--allow-partial: the messages read before it are used)")
         _check_counts(p, wanted, read, options.allow_partial, report)
     return _Messages(types, counts, plan, streams)
 
