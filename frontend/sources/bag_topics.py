@@ -40,8 +40,15 @@ tf_static              tf2_msgs/msg/TFMessage                  the lidar mount
 ``/tf_static``                                                 ``T_base_footprint_base_scan``
 =====================  ======================================  ==================================
 
-A bag needs at least one of scan, wheels, odometry or landmarks.  Motion comes from the wheels
-when both wheels and odometry are present.
+Further roles, found by type where the default name is absent
+(:mod:`twinslam.frontend.sources.bag_roles`): two ``std_msgs/Float64`` or ``Float32``
+wheel-speed topics (``wheel_pair``: integrated in ``BagOptions.wheel_units`` with
+``wheel_signs``), ``geometry_msgs/Twist`` or ``TwistStamped`` on ``/cmd_vel`` (``twist``, a
+commanded velocity), ``odom -> base_link`` on ``/tf`` (``tf``), and ground truth from a pose
+topic or a TF frame pair (``truth_frames``).  A bag needs at least one role of
+:data:`MEASUREMENT_ROLES`.  Motion comes from the first of :data:`MOTION_PRIORITY` the bag
+has (``BagOptions.motion`` chooses one), scan matching of the scans included
+(:mod:`twinslam.frontend.sources.bag_motion_plan`).
 
 Frames follow REP 105: ``map -> odom -> base_footprint -> base_scan``.  Landmark markers are
 read in ``base_footprint`` or ``base_link`` (or with an empty frame id) and in the scan's frame
