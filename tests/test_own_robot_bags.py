@@ -97,6 +97,7 @@ def test_jackal_scan_matching_beats_the_commanded_twist_against_mocap(
         ]
         assert main(args) == 0
         ates[motion] = _ate(out, "odometry")
+        assert load_config(out / "config.yaml").sensor == "lidar"  # the bag's default
         assert _ate(out, "ekf") < ates[motion]
     assert ates["scan"] * 5 <= ates["twist"]
     warnings = json.loads((tmp_path / "twist" / "metrics.json").read_text())
@@ -354,3 +355,21 @@ def test_a_run_without_anything_for_its_sensor_is_refused(
     jackal_bag(bag, duration_s=4.0)
     args = ["run", "--bag", str(bag), "--sensor", "fake", "--out", str(tmp_path / "o")]
     _expect_error(args, capsys, "--sensor fake needs landmark observations", "--sensor lidar")
+
+
+def test_truth_as_transform_stamped(tmp_path: Path) -> None:
+    from twinslam.frontend.sources.rosbag import BagOptions
+    from twinslam.frontend.types import TruthSample
+
+    path = tmp_path / "ts"
+    bag = PlainBag(path)
+    for k in range(10):
+        ns = k * 10**8
+        message = _tf(bag, ns, "world", "robot", 0.1 * k, 0.01 * k)
+        bag.add(ns, "/tf", _tf(bag, ns, "odom", "base_link", 0.1 * k, 0.0))
+        bag.add(ns, "/mocap/robot", message.transforms[0])  # type: ignore[attr-defined]
+    bag.write()
+    rec = read_bag(path, BagOptions(truth_topic="/mocap/robot"))
+    truth = rec.of_type(TruthSample)
+    assert [t.pose.x for t in truth] == pytest.approx([0.1 * k for k in range(10)])
+    assert truth[-1].pose.theta == pytest.approx(0.09)

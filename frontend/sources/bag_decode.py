@@ -31,6 +31,7 @@ from twinslam.frontend.sources.bag_topics import (
     MARKER_DELETEALL,
     POSE_STAMPED,
     ROBOT_BASE_FRAMES,
+    TRANSFORM_STAMPED,
     UNIDENTIFIED_NS,
     BagOptions,
 )
@@ -268,9 +269,13 @@ def velocity_samples(
 
 
 def truth_samples(items: list[tuple[int, Any]], msgtype: str) -> list[TruthSample]:
-    """Odometry, PoseStamped or PoseWithCovarianceStamped messages -> planar truth poses."""
+    """Odometry, PoseStamped, PoseWithCovarianceStamped or TransformStamped messages -> planar
+    truth poses."""
     out: list[TruthSample] = []
     for s, m in items:
+        if msgtype == TRANSFORM_STAMPED:
+            out.append(TruthSample(s, planar_pose(m.transform.translation, m.transform.rotation)))
+            continue
         pose = m.pose if msgtype == POSE_STAMPED else m.pose.pose
         out.append(TruthSample(s, planar_pose(pose.position, pose.orientation)))
     return out

@@ -142,7 +142,7 @@ def plan_roles(topics: Mapping[str, str | None], options: BagOptions) -> Plan:
             elif (
                 role == "truth" and msgtype == EXPECTED_TYPES["tf"][0] and not options.truth_frames
             ):
-                missing[role] = f"{topic} (a TF topic: give the frames with --truth-frames)"
+                wrong[role] = (topic, f"{msgtype} without --truth-frames PARENT,CHILD")
             else:
                 roles[role] = topic
             continue
