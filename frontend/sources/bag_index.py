@@ -164,7 +164,9 @@ def bag_info(path: Path | str, options: BagOptions | None = None) -> BagInfo:
         notes.append(
             f"wheel speeds on {pair[0]} (left) and {pair[1]} (right), signs {sign_text}: with a "
             f"robot YAML (wheel_radius, track_width) use --wheel-topics {pair[0]},{pair[1]} "
-            f"--wheel-units rad/s|rev/s|m/s --wheel-signs {sign_text} --motion wheels"
+            f"--wheel-units rad/s|rev/s|m/s --wheel-signs {sign_text} --motion wheels; "
+            f"twinslam calibrate --bag {shlex.quote(str(p))} --wheel-units UNIT --out robot.yaml "
+            "fits one to the scan matching"
         )
     if plan.truth_candidates and "truth" not in plan.roles:
         notes.append(
