@@ -5,6 +5,7 @@ Commands::
     twinslam run (--world NAME | --config FILE | --bag PATH | --mrclam DIR --robot N|all) ...
     twinslam simulate --world NAME [--seed N] [--out run.mcap] [--storage mcap|sqlite3]
     twinslam bag-info PATH
+    twinslam calibrate --bag PATH --out robot.yaml [--wheel-units rev/s]
     twinslam demo [--out DIR]
     twinslam --version
 
@@ -24,7 +25,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Final
 
-from twinslam.compare import __version__
+from twinslam.compare import __version__, cli_calibrate
+from twinslam.compare.cli_bag import add_bag_options, bag_flags, given_flags
 from twinslam.frontend.errors import ConfigError, TwinslamError
 
 if TYPE_CHECKING:
@@ -101,6 +103,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--scan-topic", help="bag: LaserScan topic")
     run.add_argument("--odom-topic", help="bag: the nav_msgs/Odometry topic")
     run.add_argument("--robot-yaml", type=Path, help="bag: robot description YAML")
+    add_bag_options(run)
     _progress_option(run)
 
     sim = sub.add_parser("simulate", help="simulate a world; optionally record it as a ROS 2 bag")
@@ -111,6 +114,7 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap")
     _overwrite_option(sim, "an existing --out bag")
 
+    cli_calibrate.add_parser(sub)
     info = sub.add_parser("bag-info", help="list a bag's topics and what the reader would use")
     info.add_argument("path", type=Path)
 
@@ -161,7 +165,7 @@ def _check_conflicts(a: argparse.Namespace) -> None:
         f"--{n.replace('_', '-')}"
         for n in ("scan_topic", "odom_topic", "robot_yaml")
         if getattr(a, n) is not None
-    ]
+    ] + given_flags(a)
     if bag_only and a.bag is None:
         raise ConfigError(f"{bag_only[0]} applies to --bag only")
     if a.association == "known" and a.sensor == "lidar":
@@ -213,6 +217,7 @@ def _config_for(a: argparse.Namespace, robot: int | None) -> RunConfig:
             "scan_topic": a.scan_topic,
             "odom_topic": a.odom_topic,
             "robot_yaml": str(a.robot_yaml.resolve()) if a.robot_yaml else None,
+            **bag_flags(a),
         }
     elif a.mrclam is not None:
         flags["source"] = {"mrclam": str(a.mrclam.resolve()), "robot": robot}
@@ -308,6 +313,8 @@ def _run_one(config: RunConfig, out: Path, a: argparse.Namespace) -> Evaluation:
     if getattr(a, "export_bag", None) is not None:
         _export(evaluation, a.export_bag, overwrite=a.overwrite)
     print(_summary(evaluation))
+    for line in evaluation.metrics()["clutter"]:
+        print(f"twinslam: warning: {line}", file=sys.stderr)
     for name, error in evaluation.run.failures.items():
         print(f"twinslam: {name} failed and was dropped: {_shorten(error)}", file=sys.stderr)
     for name, er in evaluation.run.estimators.items():
@@ -520,7 +527,13 @@ def cmd_bag_info(a: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = {"run": cmd_run, "simulate": cmd_simulate, "bag-info": cmd_bag_info, "demo": cmd_demo}
+COMMANDS = {
+    "run": cmd_run,
+    "simulate": cmd_simulate,
+    "bag-info": cmd_bag_info,
+    "demo": cmd_demo,
+    "calibrate": cli_calibrate.command,
+}
 
 
 class _Terminated(BaseException):

@@ -36,12 +36,24 @@ def run_cli(argv: list[str]) -> Outcome:
     return Outcome(code, out.getvalue(), err.getvalue())
 
 
-def judge(kind: str, outcome: Outcome, *, must_refuse: bool, names: tuple[str, ...]) -> None:
+def judge(
+    kind: str,
+    outcome: Outcome,
+    *,
+    must_refuse: bool,
+    names: tuple[str, ...],
+    warning: str | None = None,
+) -> None:
     """Record and assert: a refusal is exit 2 with one error line naming one of ``names``; an
-    acceptance (allowed only where ``must_refuse`` is false) exits 0 without a traceback."""
+    acceptance (allowed only where ``must_refuse`` is false) exits 0 without a traceback; with
+    ``warning``, exit 0 with that documented warning in the output counts as a refusal that
+    still reports (``bag-info`` listing a damaged bag)."""
     if "Traceback" in outcome.err or outcome.code not in (0, 2):
         tally.record(kind, "traceback")
         raise AssertionError(f"traceback or exit {outcome.code}:\n{outcome.err}")
+    if outcome.code == 0 and warning is not None and warning in outcome.out + outcome.err:
+        tally.record(kind, "warning")
+        return
     if outcome.code == 0:
         if must_refuse:
             tally.record(kind, "silent wrong result")

@@ -47,10 +47,8 @@ def _damaged(bag: Path, where: Path, how: str, at: float, seed: int) -> Path:
         shutil.copytree(bag, target)
     else:
         shutil.copy2(bag, target)
-    sidecar = bag.with_name(bag.name + ".twinslam.yaml")
-    for extra in bag.parent.glob(f"{bag.stem}*.yaml"):
+    for extra in bag.parent.glob(f"{bag.name}*.yaml"):  # the sidecar
         shutil.copy2(extra, where / extra.name)
-    del sidecar
     payload = _payload(target)
     data = bytearray(payload.read_bytes())
     rng = np.random.default_rng(seed)
@@ -82,7 +80,7 @@ def test_a_damaged_bag(
     if out.exists():
         shutil.rmtree(out)
     info = run_cli(["bag-info", str(bag)])
-    judge("bag", info, must_refuse=True, names=(bag.name,))
+    judge("bag", info, must_refuse=True, names=(bag.name,), warning="truncated or damaged")
     outcome = run_cli(["run", "--bag", str(bag), "--out", str(out), "--no-progress"])
     judge("bag", outcome, must_refuse=True, names=(bag.name,))
     assert not out.exists()
@@ -102,18 +100,28 @@ def _copy_without(bag: Path, target: Path, dropped: set[str]) -> Path:
         for c, stamp, raw in reader.messages():
             if c.id in kept:
                 w.write(kept[c.id], stamp, raw)
+    sidecar = bag.with_name(f"{bag.name}.twinslam.yaml")  # the robot description stays
+    shutil.copy2(sidecar, out.with_name(f"{out.name}.twinslam.yaml"))
     return out
 
 
-@pytest.mark.parametrize("dropped", [{"/joint_states", "/odom"}, {"/tf_static"}])
-def test_a_bag_without_a_topic(dropped: set[str], bags: dict[str, Path], tmp_path: Path) -> None:
-    """Without a motion source the run is refused (and says what to do); without
-    ``/tf_static`` it runs and says which lidar mount it assumed."""
+@pytest.mark.parametrize(
+    ("dropped", "sensor"), [({"/joint_states", "/scan"}, "fake"), ({"/tf_static"}, "lidar")]
+)
+def test_a_bag_without_a_topic(
+    dropped: set[str], sensor: str, bags: dict[str, Path], tmp_path: Path
+) -> None:
+    """Without a motion source (no wheels, no scans to match) the run is refused and says what
+    to do; without ``/tf_static`` it runs (the sidecar's robot description holds the lidar
+    mount) and warns that the bag's counts differ from the sidecar's."""
     bag = _copy_without(bags["mcap"], tmp_path / "cut.mcap", dropped)
     out = tmp_path / "out"
-    outcome = run_cli(["run", "--bag", str(bag), "--sensor", "lidar", "--association",
-                       "mahalanobis", "--out", str(out), "--no-progress"])
+    argv = ["run", "--bag", str(bag), "--sensor", sensor, "--out", str(out), "--no-progress"]
+    if sensor == "lidar":
+        argv += ["--association", "mahalanobis"]
+    outcome = run_cli(argv)
     motion = "/tf_static" not in dropped
     judge("bag", outcome, must_refuse=motion, names=(bag.name, "motion"))
     if not motion:
-        assert "lidar mount" in outcome.err + outcome.out
+        assert outcome.code == 0
+        assert "/tf_static: 1 vs 0" in outcome.err + outcome.out
