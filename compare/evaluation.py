@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -28,13 +28,14 @@ from twinslam.compare.metrics import (
     association_scores,
     consistency,
     map_errors,
+    map_errors_by_kind,
     nis_series,
     trajectory_errors,
 )
 from twinslam.compare.parity import Parity, parity
 from twinslam.compare.runner import ESTIMATORS, EstimatorRun, RunResult
 from twinslam.frontend.errors import InputError
-from twinslam.frontend.types import Decision, TrajectoryPoint
+from twinslam.frontend.types import Decision, LandmarkKind, TrajectoryPoint
 
 #: How each estimator is named in figures, tables and notes.
 LABELS: Mapping[str, str] = {
@@ -60,6 +61,8 @@ class EstimatorEvaluation:
     online: TrajectoryErrors | None = None
     note: str | None = None
     association: AssociationScores | None = None
+    #: the map scored kind by kind, where the run's landmarks have kinds
+    map_by_kind: Mapping[LandmarkKind, MapErrors] = field(default_factory=dict)
 
     @property
     def error(self) -> str | None:
@@ -150,6 +153,11 @@ def _estimator_dict(e: EstimatorEvaluation) -> dict[str, Any]:
             "missed": m.missed if m and m.true else None,
             "gate_m": m.gate_m if m else None,
         },
+        **(
+            {"landmarks_by_kind": {k.label: _map_dict(v) for k, v in e.map_by_kind.items()}}
+            if e.map_by_kind
+            else {}
+        ),
         "nees_mean": c.nees_mean if c else None,
         "nees_median": c.nees_median if c else None,
         "nees_inside_95": c.nees_inside if c else None,
@@ -174,6 +182,18 @@ def _estimator_dict(e: EstimatorEvaluation) -> dict[str, Any]:
         "query_s": e.run.query_s if e.run is not None else None,
         "error": e.error,
         **({"batch": dict(e.run.extra)} if e.run is not None and e.run.extra else {}),
+    }
+
+
+def _map_dict(m: MapErrors) -> dict[str, Any]:
+    return {
+        "estimated": m.estimated,
+        "true": m.true,
+        "matched": m.matched,
+        "rmse_m": m.rmse_m,
+        "duplicates": m.duplicates,
+        "spurious": m.spurious,
+        "missed": m.missed,
     }
 
 
@@ -223,6 +243,8 @@ def evaluate(
         online_points = [TrajectoryPoint(e.stamp_ns, e.pose, e.pose_cov) for e in er.online]
         online = trajectory_errors(run.truth, online_points, max_time_diff_s=max_time_diff_s)
         landmarks = er.final.landmarks if er.final is not None else np.zeros((0, 2))
+        kinds = er.final.landmark_kinds if er.final is not None else None
+        scored = run.scored_truth
         nis = nis_series(er.reports)
         decides = any(r.outcomes for r in er.reports)  # dead reckoning decides nothing
         decisions = (
@@ -232,7 +254,14 @@ def evaluate(
             name=name,
             run=er,
             trajectory=traj,
-            map=map_errors(landmarks, run.true_landmarks, gate_m=landmark_gate_m),
+            map=map_errors(
+                landmarks, run.scored_truth, gate_m=landmark_gate_m, kinds=kinds
+            ),
+            map_by_kind=(
+                map_errors_by_kind(landmarks, scored, gate_m=landmark_gate_m, kinds=kinds)
+                if scored is not None and scored.kinds is not None
+                else {}
+            ),
             consistency=consistency(traj.nees if traj else None, nis),
             nis=nis,
             decisions=decisions,

@@ -32,7 +32,7 @@ import enum
 import math
 from collections import Counter
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from evo.core import geometry, metrics, sync
@@ -46,10 +46,12 @@ from twinslam.frontend.types import (
     NS_PER_S,
     FloatArray,
     IntArray,
+    LandmarkKind,
     TrajectoryPoint,
     TrueLandmarks,
     TruthSample,
     UpdateReport,
+    kind_codes,
 )
 
 #: Confidence level of every chi-square band and ellipse in the reports.
@@ -321,9 +323,67 @@ class MapErrors:
 
 
 def map_errors(
-    estimated: FloatArray, true_landmarks: TrueLandmarks | None, *, gate_m: float = 0.3
+    estimated: FloatArray,
+    true_landmarks: TrueLandmarks | None,
+    *,
+    gate_m: float = 0.3,
+    kinds: IntArray | None = None,
 ) -> MapErrors:
-    """Hungarian matching of ``estimated`` ``(m, 2)`` to the true map with a distance gate."""
+    """Hungarian matching of ``estimated`` ``(m, 2)`` to the true map with a distance gate.
+
+    With landmark kinds (``kinds`` of the estimates, or the true map's) an estimate is matched
+    only to a true landmark of its own kind (:func:`map_errors_by_kind`), and the counts are
+    the sums over the kinds."""
+    if true_landmarks is not None and (kinds is not None or true_landmarks.kinds is not None):
+        by_kind = map_errors_by_kind(estimated, true_landmarks, gate_m=gate_m, kinds=kinds)
+        return _summed(list(by_kind.values()), gate_m)
+    return _map_errors(estimated, true_landmarks, gate_m=gate_m)
+
+
+def map_errors_by_kind(
+    estimated: FloatArray,
+    true_landmarks: TrueLandmarks,
+    *,
+    gate_m: float = 0.3,
+    kinds: IntArray | None = None,
+) -> dict[LandmarkKind, MapErrors]:
+    """:func:`map_errors` of each kind among the estimates and the true map, its ``pairs``
+    indexing the whole ``estimated`` and ``true_landmarks``."""
+    est = np.asarray(estimated, dtype=np.float64).reshape(-1, 2)
+    est_kind = kind_codes(kinds, len(est))
+    true_kind = true_landmarks.kind_array()
+    out: dict[LandmarkKind, MapErrors] = {}
+    for kind in sorted(set(est_kind.tolist()) | set(true_kind.tolist())):
+        ei = np.flatnonzero(est_kind == kind)
+        ti = np.flatnonzero(true_kind == kind)
+        sub = TrueLandmarks(
+            true_landmarks.ids[ti], true_landmarks.positions[ti], true_landmarks.radii_m[ti]
+        )
+        m = _map_errors(est[ei], sub, gate_m=gate_m)
+        pairs = tuple((int(ei[a]), int(ti[b])) for a, b in m.pairs)
+        out[LandmarkKind(kind)] = replace(m, pairs=pairs)
+    return out
+
+
+def _summed(parts: Sequence[MapErrors], gate_m: float) -> MapErrors:
+    matched = sum(p.matched for p in parts)
+    sq = sum(p.matched * p.rmse_m**2 for p in parts if p.rmse_m is not None)
+    return MapErrors(
+        estimated=sum(p.estimated for p in parts),
+        true=sum(p.true for p in parts),
+        matched=matched,
+        rmse_m=math.sqrt(sq / matched) if matched else None,
+        duplicates=sum(p.duplicates for p in parts),
+        spurious=sum(p.spurious for p in parts),
+        missed=sum(p.missed for p in parts),
+        gate_m=gate_m,
+        pairs=tuple(sorted(pair for p in parts for pair in p.pairs)),
+    )
+
+
+def _map_errors(
+    estimated: FloatArray, true_landmarks: TrueLandmarks | None, *, gate_m: float
+) -> MapErrors:
     est = np.asarray(estimated, dtype=np.float64).reshape(-1, 2)
     if true_landmarks is None:
         return MapErrors(len(est), 0, 0, None, 0, 0, 0, gate_m, ())

@@ -79,6 +79,18 @@ class RunResult:
     interrupted: bool
     notes: tuple[str, ...]
     metadata: Mapping[str, Any]
+    #: true corners and door edges where the source knows them (:class:`Recording`)
+    true_features: TrueLandmarks | None = None
+
+    @property
+    def scored_truth(self) -> TrueLandmarks | None:
+        """The true landmarks of the kinds the run's sensor observes: the point landmarks for
+        the fake sensor or lidar cylinders, the wall features for corners, both for both."""
+        if self.sensor == "corners":
+            return self.true_features
+        if self.sensor == "lidar+corners":
+            return TrueLandmarks.join(self.true_landmarks, self.true_features)
+        return self.true_landmarks
 
     @property
     def failures(self) -> dict[str, str]:

@@ -20,7 +20,7 @@ from twinslam.compare.evaluation import LABELS, EstimatorEvaluation, Evaluation
 from twinslam.compare.geometry import ellipse_points
 from twinslam.compare.metrics import CONFIDENCE, Alignment, chi2_band
 from twinslam.frontend.se2 import wrap_angles
-from twinslam.frontend.types import FloatArray
+from twinslam.frontend.types import FloatArray, LandmarkKind
 
 COLOURS: Mapping[str, str] = {
     "truth": "red",
@@ -87,6 +87,13 @@ def _cylinders(evaluation: Evaluation, ax: Any) -> None:
         r = r if math.isfinite(r) and r > 0 else 0.05
         label = "true cylinders" if k == 0 else None
         ax.add_patch(Circle((x, y), r, color="black", fill=False, lw=1.2, label=label))
+    features = evaluation.run.true_features
+    if features is not None and evaluation.run.sensor in ("corners", "lidar+corners"):
+        for kind, marker in ((LandmarkKind.CORNER, "s"), (LandmarkKind.DOOR_EDGE, "^")):
+            pts = features.of_kinds([kind]).positions
+            if len(pts):
+                ax.plot(pts[:, 0], pts[:, 1], marker, mfc="none", color="black", ms=7,
+                        label=f"true {kind.label.replace('_', ' ')}s")
 
 
 def _ellipse(ax: Any, mean: FloatArray, cov: FloatArray, colour: str) -> None:
@@ -157,9 +164,10 @@ def map_figure(evaluation: Evaluation) -> Any:
         )
         for mean, cov in zip(final.landmarks, final.landmark_covs, strict=True):
             _ellipse(ax, mean, cov, colour)
-        if has_pairs and e.map is not None and run.true_landmarks is not None:
+        truth = run.scored_truth
+        if has_pairs and e.map is not None and truth is not None:
             for i, j in e.map.pairs:
-                err_mm = 1e3 * (final.landmarks[i] - run.true_landmarks.positions[j])
+                err_mm = 1e3 * (final.landmarks[i] - truth.positions[j])
                 _ellipse(ax_err, err_mm, 1e6 * final.landmark_covs[i], colour)
                 ax_err.plot(err_mm[0], err_mm[1], "+", color=colour)
     ax.set_aspect("equal", adjustable="datalim")

@@ -473,5 +473,6 @@ def run(
         interrupted=interrupted,
         notes=tuple(notes),
         metadata=dict(recording.metadata),
+        true_features=recording.true_features,
     )
 

@@ -48,6 +48,7 @@ from twinslam.ekf.iterated import IteratedUpdate
 from twinslam.ekf.linearisation import make_linearisation
 from twinslam.ekf.mixture import AmbiguousUpdate, MixtureUpdate, RejectAmbiguous
 from twinslam.frontend.association import AssociationPolicy, LandmarkBelief
+from twinslam.frontend.association.belief import LandmarkKinds
 from twinslam.frontend.checks import require_finite, require_positive
 from twinslam.frontend.lines import HeadingObservation
 from twinslam.frontend.se2 import Pose2, wrap_angle
@@ -126,6 +127,7 @@ class EkfSlam:
         )
         self._ids: list[int] = []
         self._index_of: dict[int, int] = {}
+        self._kinds = LandmarkKinds()
         self._next_id = 0
         self._odom_pose = initial_odom_pose if initial_odom_pose is not None else initial_pose
         self._stamp_ns: int | None = None
@@ -221,13 +223,15 @@ class EkfSlam:
             out: FloatArray = h @ st.block(cols) @ h.T
             return 0.5 * (out + out.T)
 
+        ids = self.landmark_ids
         return LandmarkBelief(
             pose=self.pose(),
-            landmark_ids=self.landmark_ids,
+            landmark_ids=ids,
             positions=positions,
             predicted=z,
             hph=hph,
             joint_hph=joint_hph,
+            kinds=self._kinds.of(ids),
         )
 
     # ----------------------------------------------------------------------------------------
@@ -362,6 +366,7 @@ class EkfSlam:
             landmarks=st.mean[3:].reshape(st.landmarks, 2).copy(),
             landmark_covs=st.landmark_blocks(),
             map_to_odom=pose @ self._odom_pose.inverse(),
+            landmark_kinds=self._kinds.of(self._ids),
         )
 
     def trajectory(self) -> list[TrajectoryPoint]:
@@ -473,6 +478,7 @@ class EkfSlam:
         j = len(self._ids)
         self._ids.append(landmark_id)
         self._index_of[landmark_id] = j
+        self._kinds.add(landmark_id, obs, i)
         if self.config.landmark_init == "inverse":
             return ObservationOutcome(i, Decision.NEW, landmark_id)
         y, s, d2 = self._correct(j, obs, i)

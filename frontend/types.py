@@ -136,13 +136,67 @@ Sample: TypeAlias = WheelSample | VelocitySample | ScanSample | LandmarkSample |
 S = TypeVar("S", WheelSample, VelocitySample, ScanSample, LandmarkSample, TruthSample)
 
 
+class LandmarkKind(enum.IntEnum):
+    """What a point landmark is.  Observations, mapped landmarks and true landmarks carry it
+    (as ``int64`` arrays of these codes); association never pairs landmarks of different
+    kinds, and the judge scores each kind against the true landmarks of that kind.
+
+    - ``CYLINDER``: the centre of a pole (lidar cylinder detector, or the simulator's fake
+      landmark sensor, which measures the same centres);
+    - ``CORNER``: where two walls meet;
+    - ``DOOR_EDGE``: the end of a wall next to an opening (a door jamb);
+    - ``SENSOR``: a landmark a dataset's own sensor reports (a camera's marker).
+    """
+
+    CYLINDER = 0
+    CORNER = 1
+    DOOR_EDGE = 2
+    SENSOR = 3
+
+    @property
+    def label(self) -> str:
+        return self.name.lower()
+
+
+def kind_codes(kinds: IntArray | None, count: int) -> IntArray:
+    """``kinds`` as an ``int64`` array of ``count`` codes; ``None`` means all cylinders."""
+    if kinds is None:
+        return np.zeros(count, dtype=np.int64)
+    return np.asarray(kinds, dtype=np.int64)
+
+
 @dataclass(frozen=True, slots=True)
 class TrueLandmarks:
-    """The true map, where a source knows it: ids, centres ``(m, 2)`` [m], radii [m]."""
+    """The true map, where a source knows it: ids, centres ``(m, 2)`` [m], radii [m] (0 for a
+    corner or door edge) and :class:`LandmarkKind` codes (``None``: all cylinders)."""
 
     ids: IntArray
     positions: FloatArray
     radii_m: FloatArray
+    kinds: IntArray | None = None
+
+    def kind_array(self) -> IntArray:
+        return kind_codes(self.kinds, len(self.ids))
+
+    def of_kinds(self, kinds: Collection[int]) -> TrueLandmarks:
+        """The true landmarks of the given kinds only."""
+        keep = np.isin(self.kind_array(), np.asarray(list(kinds), dtype=np.int64))
+        return TrueLandmarks(
+            self.ids[keep], self.positions[keep], self.radii_m[keep], self.kind_array()[keep]
+        )
+
+    @staticmethod
+    def join(*parts: TrueLandmarks | None) -> TrueLandmarks | None:
+        """The union of several true maps (``None`` when every part is ``None``)."""
+        given = [p for p in parts if p is not None]
+        if not given:
+            return None
+        return TrueLandmarks(
+            np.concatenate([p.ids for p in given]).astype(np.int64),
+            np.vstack([np.asarray(p.positions).reshape(-1, 2) for p in given]),
+            np.concatenate([p.radii_m for p in given]).astype(np.float64),
+            np.concatenate([p.kind_array() for p in given]),
+        )
 
 
 @dataclass(frozen=True)
@@ -159,6 +213,9 @@ class Recording:
     initial_pose: Pose2 = field(default_factory=Pose2.identity)
     true_landmarks: TrueLandmarks | None = None
     metadata: Mapping[str, Any] = field(default_factory=dict)
+    #: true wall features (corners, door edges) where the source knows them, apart from the
+    #: point landmarks of ``true_landmarks`` that the bag formats carry
+    true_features: TrueLandmarks | None = None
 
     def of_type(self, kind: type[S]) -> list[S]:
         """All samples of one kind, in time order."""
@@ -226,8 +283,9 @@ class Observations:
     ``radius_m`` is the fitted radius of a lidar cylinder (NaN where not measured).
     ``single_cov`` is one measurement's own spread where ``cov`` is inflated for errors that
     successive sightings share (:class:`~twinslam.frontend.noise.RangeBearingNoise`); ``None``
-    means it is ``cov`` itself.  Tests of which landmark a measurement came from take
-    :meth:`one_measurement_cov`; updates and factors take ``cov``.
+    means it is ``cov`` itself.  ``kinds`` are :class:`LandmarkKind` codes per observation
+    (``None``: every observation is a cylinder).  Tests of which landmark a measurement came
+    from take :meth:`one_measurement_cov`; updates and factors take ``cov``.
     """
 
     stamp_ns: int
@@ -237,9 +295,40 @@ class Observations:
     ids: IntArray | None = None
     radius_m: FloatArray | None = None
     single_cov: FloatArray | None = None
+    kinds: IntArray | None = None
 
     def __len__(self) -> int:
         return len(self.range_m)
+
+    def kind_array(self) -> IntArray:
+        """The :class:`LandmarkKind` code of every observation."""
+        return kind_codes(self.kinds, len(self))
+
+    @staticmethod
+    def concatenate(stamp_ns: int, parts: Sequence[Observations]) -> Observations:
+        """One batch of the observations of several detectors at the same stamp (kinds kept;
+        ids and radii where every part has them, NaN radii where a part has none)."""
+        if len(parts) == 1:
+            return parts[0]
+        radius = [p.radius_m if p.radius_m is not None else np.full(len(p), np.nan)
+                  for p in parts]
+        ids = None
+        if all(p.ids is not None for p in parts):
+            ids = np.concatenate([np.asarray(p.ids) for p in parts]).astype(np.int64)
+        single = None
+        if any(p.single_cov is not None for p in parts):
+            single = np.concatenate([p.one_measurement_cov().reshape(-1, 2, 2) for p in parts])
+        return Observations(
+            stamp_ns,
+            np.concatenate([np.asarray(p.range_m, dtype=np.float64) for p in parts]),
+            np.concatenate([np.asarray(p.bearing_rad, dtype=np.float64) for p in parts]),
+            np.concatenate([np.asarray(p.cov, dtype=np.float64).reshape(-1, 2, 2)
+                            for p in parts]),
+            ids=ids,
+            radius_m=np.concatenate(radius).astype(np.float64),
+            single_cov=single,
+            kinds=np.concatenate([p.kind_array() for p in parts]),
+        )
 
     def validate(self, *, error: type[TwinslamError] = InputError) -> None:
         """The one check of a batch of observations, made by every part that consumes one:
@@ -260,6 +349,13 @@ class Observations:
             raise error(f"{where}: cov must have shape ({k}, 2, 2), got {c.shape}")
         if self.ids is not None and np.shape(self.ids) != (k,):
             raise error(f"{where}: ids must have shape ({k},), got {np.shape(self.ids)}")
+        if self.kinds is not None:
+            if np.shape(self.kinds) != (k,):
+                raise error(f"{where}: kinds must have shape ({k},), got {np.shape(self.kinds)}")
+            known = np.isin(self.kinds, [int(v) for v in LandmarkKind])
+            if not known.all():
+                i = int(np.flatnonzero(~known)[0])
+                raise error(f"{where}: kind {self.kinds[i]} of observation {i} is no LandmarkKind")
         if k == 0:
             return
         for name, arr in (("range_m", r), ("bearing_rad", b)):
@@ -404,6 +500,8 @@ class Estimate:
     landmarks: FloatArray
     landmark_covs: FloatArray
     map_to_odom: Pose2 = field(default_factory=Pose2.identity)
+    #: :class:`LandmarkKind` codes of the landmarks (``None``: all cylinders)
+    landmark_kinds: IntArray | None = None
 
     def landmark(self, landmark_id: int) -> FloatArray:
         (idx,) = np.flatnonzero(self.landmark_ids == landmark_id)

@@ -45,6 +45,7 @@ import numpy as np
 from gtsam.symbol_shorthand import L, X
 
 from twinslam.frontend.association import Association, AssociationPolicy, LandmarkBelief
+from twinslam.frontend.association.belief import LandmarkKinds
 from twinslam.frontend.checks import check_covariance, require_finite, require_positive
 from twinslam.frontend.lines import HeadingObservation
 from twinslam.frontend.se2 import Pose2, wrap_angle
@@ -125,6 +126,7 @@ class GraphSlam:
         self._stamp_ns: int | None = None
         self._landmark_ids: list[int] = []  # L(j) holds landmark id _landmark_ids[j]
         self._landmark_index: dict[int, int] = {}
+        self._kinds = LandmarkKinds()
         self._record = HeldRecord()  # what the batch smoother revisits
         self._version = 0
         self._estimate_cache: tuple[int, Estimate] | None = None
@@ -218,6 +220,7 @@ class GraphSlam:
                 continue
             lid = a.landmark_id if a.landmark_id is not None else next_id
             if lid not in created:
+                self._kinds.add(lid, obs, a.index)
                 created[lid] = len(self._landmark_ids) + len(created)
                 values.insert(L(created[lid]), pose.apply(points[a.index]))
             new_ids[a.index] = lid
@@ -415,10 +418,10 @@ class GraphSlam:
     ) -> LandmarkBelief:
         """The candidate belief at ``pose`` (:func:`~twinslam.graph.belief.candidate_belief`);
         with ``obs`` the pre-gate adds the landmarks near an observation."""
-        return candidate_belief(
+        return self._kinds.label(candidate_belief(
             self._isam, self._landmark_ids, self._last_key(), self._pending, pose, wanted_ids,
             obs, self._pre_gate if obs is not None else None,
-        )
+        ))
 
     def _holds(self, associations: Sequence[Association] | None) -> bool:
         """Whether rejected observations are kept for the batch re-association."""
@@ -547,6 +550,7 @@ class GraphSlam:
             points,
             covs,
             pose @ self._odom_pose.inverse(),
+            self._kinds.of(ids),
         )
 
     def _landmarks(

@@ -10,10 +10,11 @@ landmark, new, or rejected, with the distance it used.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Protocol
 
 import numpy as np
+from numpy.typing import NDArray
 
 from twinslam.frontend.se2 import Pose2, wrap_angles
 from twinslam.frontend.types import Association, FloatArray, IntArray, Observations
@@ -31,6 +32,8 @@ class LandmarkBelief:
     - ``joint_hph``: given landmark *indices* (into the arrays above) ``j_1..j_k``, the stacked
       ``(2k, 2k)`` ``H P H^T`` with the cross terms, for joint compatibility; ``None`` when the
       back end cannot form it (then ``jcbb`` refuses with a clear error).
+    - ``kinds``: ``(m,)`` :class:`~twinslam.frontend.types.LandmarkKind` codes (``None``: all
+      cylinders); an observation is never paired with a landmark of another kind.
     """
 
     pose: Pose2
@@ -39,9 +42,33 @@ class LandmarkBelief:
     predicted: FloatArray
     hph: FloatArray
     joint_hph: Callable[[Sequence[int]], FloatArray] | None = None
+    kinds: IntArray | None = None
 
     def __len__(self) -> int:
         return len(self.landmark_ids)
+
+
+class LandmarkKinds:
+    """A back end's record of the kind of each landmark it mapped, by landmark id: set from
+    the observation that created the landmark, handed to its beliefs and estimates."""
+
+    def __init__(self) -> None:
+        self._kind: dict[int, int] = {}
+
+    def add(self, landmark_id: int, observations: Observations, index: int) -> None:
+        self._kind[int(landmark_id)] = int(observations.kind_array()[index])
+
+    def of(self, landmark_ids: Sequence[int] | IntArray) -> IntArray | None:
+        """The kinds of ``landmark_ids`` (``None`` while every landmark is a cylinder, so that
+        a map of cylinders looks as it always did)."""
+        if not any(self._kind.values()):
+            return None
+        return np.array([self._kind.get(int(i), 0) for i in landmark_ids], dtype=np.int64)
+
+    def label(self, belief: LandmarkBelief) -> LandmarkBelief:
+        """``belief`` with the kinds of its landmarks."""
+        kinds = self.of(belief.landmark_ids)
+        return belief if kinds is None else replace(belief, kinds=kinds)
 
 
 class AssociationPolicy(Protocol):
@@ -70,7 +97,8 @@ _last_innovations: tuple[Observations, LandmarkBelief, Innovations] | None = Non
 
 def innovations(observations: Observations, belief: LandmarkBelief) -> Innovations:
     """Innovations of all observation-landmark pairs (range-bearing, bearing wrapped with
-    :func:`twinslam.frontend.se2.wrap_angles`); a singular ``S`` gives ``d2 = inf``.
+    :func:`twinslam.frontend.se2.wrap_angles`); a singular ``S`` gives ``d2 = inf``, and so does
+    a pair of different kinds (no gate of any policy passes it).
 
     The arrays are read-only: the next call for the same two objects returns them again."""
     global _last_innovations
@@ -95,4 +123,17 @@ def _innovations(observations: Observations, belief: LandmarkBelief) -> Innovati
     safe = np.where(ok, det, 1.0)
     d2 = (d * y[..., 0] ** 2 - 2.0 * b * y[..., 0] * y[..., 1] + a * y[..., 1] ** 2) / safe
     d2 = np.where(ok & (a > 0.0), d2, np.inf)
+    same = same_kind(observations, belief)
+    if same is not None:
+        d2 = np.where(same, d2, np.inf)
     return Innovations(y, s, d2)
+
+
+def same_kind(observations: Observations, belief: LandmarkBelief) -> NDArray[np.bool_] | None:
+    """``(k, m)``: whether observation ``i`` and landmark ``j`` are of one kind (``None`` when
+    neither carries kinds: all are cylinders)."""
+    if observations.kinds is None and belief.kinds is None:
+        return None
+    lm_kind = np.zeros(len(belief), dtype=np.int64) if belief.kinds is None else belief.kinds
+    out: NDArray[np.bool_] = observations.kind_array()[:, None] == lm_kind[None, :]
+    return out

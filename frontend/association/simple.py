@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from twinslam.frontend.association.belief import LandmarkBelief, innovations
+from twinslam.frontend.association.belief import LandmarkBelief, innovations, same_kind
 from twinslam.frontend.association.gates import INFEASIBLE, check_belief, decisions, trivial
 from twinslam.frontend.errors import ConfigError, InputError
 from twinslam.frontend.types import Association, Decision, Observations
@@ -90,7 +90,8 @@ class NearestPolicy:
     Each observation ``(r, b)`` is projected with the belief's pose,
     ``p = T_map_base (r cos b, r sin b)``, and compared with every landmark estimate; the nearest
     one within ``nearest_max_distance_m`` is a match, otherwise the observation is a new
-    landmark.  Observations are decided independently (two may match one landmark);
+    landmark; landmarks of another kind are not candidates.  Observations are decided
+    independently (two may match one landmark);
     ``distance`` is the nearest distance in metres.
     """
 
@@ -109,6 +110,9 @@ class NearestPolicy:
             return [Association(i, Decision.NEW, None) for i in range(len(observations))]
         diff = pts[:, None, :] - belief.positions[None, :, :]
         dist = np.hypot(diff[..., 0], diff[..., 1])
+        same = same_kind(observations, belief)
+        if same is not None:
+            dist = np.where(same, dist, np.inf)
         nearest = np.argmin(dist, axis=1)
         limit = self.config.nearest_max_distance_m
         out = []
