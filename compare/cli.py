@@ -36,6 +36,9 @@ log = logging.getLogger("twinslam")
 EXIT_ERROR = 2
 
 #: What ``twinslam demo`` runs: both back ends on one simulated world with lidar cylinders.
+#: ``twinslam.frontend.pipeline.SENSORS``, written out so that ``--help`` imports no numpy
+#: (tests/test_corners.py checks that the two agree)
+SENSOR_CHOICES: Final = ("fake", "lidar", "corners", "lidar+corners")
 DEMO_WORLD = "landmark_field"
 DEMO_SENSOR: Final = "lidar"
 DEMO_ASSOCIATION: Final = "mahalanobis"
@@ -75,7 +78,11 @@ def _parser() -> argparse.ArgumentParser:
         type=float,
         help="use the first this many seconds of the source (a world is simulated that long)",
     )
-    run.add_argument("--sensor", choices=("fake", "lidar"), help="landmark source")
+    run.add_argument(
+        "--sensor",
+        choices=SENSOR_CHOICES,
+        help="landmark source: fake sensor, lidar cylinders, lidar corners and door edges, or both",
+    )
     run.add_argument(
         "--association",
         choices=("known", "nearest", "mahalanobis", "jcbb"),
@@ -158,13 +165,13 @@ def _check_conflicts(a: argparse.Namespace) -> None:
     ]
     if bag_only and a.bag is None:
         raise ConfigError(f"{bag_only[0]} applies to --bag only")
-    if a.association == "known" and a.sensor == "lidar":
+    if a.association == "known" and a.sensor not in (None, "fake"):
         raise ConfigError(
-            "--association known needs landmark ids, which lidar cylinders do not carry "
+            f"--association known needs landmark ids, which --sensor {a.sensor} does not give "
             "(use --sensor fake or another policy)"
         )
-    if a.sensor == "lidar" and a.mrclam is not None:
-        raise ConfigError("--sensor lidar: an MR.CLAM dataset has no lidar scans")
+    if a.sensor not in (None, "fake") and a.mrclam is not None:
+        raise ConfigError(f"--sensor {a.sensor}: an MR.CLAM dataset has no lidar scans")
     if a.compass and a.mrclam is not None:
         raise ConfigError("--compass needs lidar scans, which an MR.CLAM dataset does not have")
     if a.export_bag is not None:

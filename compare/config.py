@@ -30,6 +30,7 @@ from twinslam.frontend.association import AssociationConfig
 from twinslam.frontend.checks import require_nonnegative, require_positive
 from twinslam.frontend.conditioning import ConditioningConfig
 from twinslam.frontend.config import build, dump_parameters, load_parameters, merge, to_dict
+from twinslam.frontend.corners import CornerConfig
 from twinslam.frontend.cylinders import DetectorConfig
 from twinslam.frontend.errors import ConfigError
 from twinslam.frontend.keyframes import KeyframeConfig
@@ -40,7 +41,7 @@ from twinslam.sim.scenario import SimNoise
 
 NODE = "twinslam"
 
-Sensor = Literal["fake", "lidar"]
+Sensor = Literal["fake", "lidar", "corners", "lidar+corners"]
 BackendName = Literal["odometry", "ekf", "graph"]
 
 
@@ -142,7 +143,9 @@ class RunConfig:
     prior; ``record_period_s`` how often each back end's full estimate is kept during the pass.
     ``compass`` (``None``: off) turns on the structural compass: wall segments extracted from
     every scan (``lines``) give each back end heading measurements in a Manhattan world
-    (Coughlan & Yuille, ICCV 1999); ``conditioning`` corrects a landmark sensor's range bias,
+    (Coughlan & Yuille, ICCV 1999); ``sensor`` ``corners`` takes corners and door edges of the
+    same walls as landmarks (``corners``), ``lidar+corners`` those and the cylinders;
+    ``conditioning`` corrects a landmark sensor's range bias,
     windows its measurements and re-stamps late odometry (any source);
     ``max_rejected_updates`` is how many updates a back end may refuse (bad input it leaves
     unchanged) before it is dropped from the run.
@@ -165,15 +168,16 @@ class RunConfig:
     metrics: MetricsConfig = field(default_factory=MetricsConfig)
     compass: CompassConfig | None = None
     lines: LineConfig = field(default_factory=LineConfig)
+    corners: CornerConfig = field(default_factory=CornerConfig)
     conditioning: ConditioningConfig = field(default_factory=ConditioningConfig)
     max_rejected_updates: int = 10
 
     def __post_init__(self) -> None:
         policy = self.association.policy
-        if policy == "known" and self.sensor == "lidar":
+        if policy == "known" and self.sensor != "fake":
             raise ConfigError(
-                "association 'known' needs landmark ids, which lidar cylinders do not carry: "
-                "use sensor 'fake' or another association policy"
+                f"association 'known' needs landmark ids, which sensor {self.sensor!r} does not "
+                "give: use sensor 'fake' or another association policy"
             )
         if not self.backends:
             raise ConfigError("backends: name at least one of odometry, ekf, graph")

@@ -24,6 +24,7 @@ from twinslam.compare.streaming import run
 from twinslam.frontend.association import make_policy
 from twinslam.frontend.backend import Backend
 from twinslam.frontend.conditioning import prepare
+from twinslam.frontend.corners import CornerDetector
 from twinslam.frontend.dead_reckoning import OdometryOnly
 from twinslam.frontend.errors import SourceError
 from twinslam.frontend.lines import LineExtractor
@@ -95,13 +96,16 @@ def make_backends(config: RunConfig, recording: Recording) -> list[Backend]:
 def make_frontend(config: RunConfig, recording: Recording) -> FrontEnd:
     """The front end ``config`` describes, for ``recording`` (its robot description)."""
     detector: Detector | None = None
-    if config.sensor == "lidar":
+    corners: CornerDetector | None = None
+    if config.sensor != "fake" and not recording.of_type(ScanSample):
+        raise SourceError(f"{recording.name}: sensor {config.sensor!r} asked, but it has no scans")
+    if config.sensor in ("lidar", "lidar+corners"):
         from twinslam.frontend.cylinders import CylinderDetector
 
-        if not recording.of_type(ScanSample):
-            raise SourceError(f"{recording.name}: sensor 'lidar' asked, but it has no scans")
         detector = CylinderDetector(config.detector, recording.robot)
-    elif not recording.of_type(LandmarkSample):
+    if config.sensor in ("corners", "lidar+corners"):
+        corners = CornerDetector(config.corners, config.lines, recording.robot)
+    if config.sensor == "fake" and not recording.of_type(LandmarkSample):
         log.warning("%s: no landmark measurements: the back ends only predict", recording.name)
     lines: LineExtractor | None = None
     if config.compass is not None:
@@ -116,6 +120,7 @@ def make_frontend(config: RunConfig, recording: Recording) -> FrontEnd:
         landmark_noise=config.noise.landmark,
         detector=detector,
         lines=lines,
+        corners=corners,
     )
 
 

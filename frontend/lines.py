@@ -75,8 +75,9 @@ class LineConfig:
 class LineSegment:
     """A fitted wall segment in the base frame.
 
-    ``rho_m``/``phi_rad``: normal form; ``phi_var`` and ``rho_var``: their variances;
-    ``endpoints``: ``(2, 2)`` projections of the extreme points onto the line.
+    ``rho_m``/``phi_rad``: normal form; ``phi_var`` and ``rho_var``: their variances and
+    ``rho_phi_cov`` their covariance; ``endpoints``: ``(2, 2)`` projections of the extreme
+    points onto the line.
     """
 
     rho_m: float
@@ -86,6 +87,11 @@ class LineSegment:
     endpoints: FloatArray
     n_points: int
     rms_m: float
+    rho_phi_cov: float = 0.0
+
+    def cov(self) -> FloatArray:
+        """The 2x2 covariance of ``(rho, phi)``."""
+        return np.array([[self.rho_var, self.rho_phi_cov], [self.rho_phi_cov, self.phi_var]])
 
     @property
     def length_m(self) -> float:
@@ -119,7 +125,8 @@ def fit_line(points: FloatArray, range_std_m: float = 0.0) -> LineSegment:
     s2 = max(float(residuals @ residuals) / max(n - 2, 1), range_std_m**2)
     s_tt = float(t @ t)
     phi_var = s2 / s_tt if s_tt > 0 else math.inf
-    # rho is measured at the centroid; moving it to the foot point adds (t_c^2) var(phi)
+    # rho = n(phi) . centroid, so d rho = (t . centroid) d phi + n . d centroid: the foot
+    # point's rho adds (t_c^2) var(phi) and covaries with phi by t_c var(phi)
     t_foot = float(centroid @ direction)
     rho_var = s2 / n + t_foot * t_foot * phi_var
     ends = centroid + np.outer([t.min(), t.max()], direction)
@@ -131,6 +138,7 @@ def fit_line(points: FloatArray, range_std_m: float = 0.0) -> LineSegment:
         endpoints=ends,
         n_points=n,
         rms_m=float(np.sqrt(residuals @ residuals / n)),
+        rho_phi_cov=t_foot * phi_var if math.isfinite(phi_var) else 0.0,
     )
 
 
@@ -163,6 +171,12 @@ class LineExtractor:
         self._mount: Pose2 = robot.lidar_mount
 
     def extract(self, scan: ScanSample) -> LineFeatures:
+        """The scan's wall segments and the corners where they meet."""
+        segments = self.segments(scan)
+        return LineFeatures(segments, self._corners(scan.stamp_ns, list(segments)))
+
+    def segments(self, scan: ScanSample) -> tuple[LineSegment, ...]:
+        """The scan's wall segments (split-and-merge, total-least-squares refinement)."""
         cfg = self.config
         ranges = np.asarray(scan.ranges, dtype=np.float64)
         if not (math.isfinite(scan.angle_min) and math.isfinite(scan.angle_increment)):
@@ -191,7 +205,7 @@ class LineExtractor:
             for seg in (fit_line(p, cfg.range_std_m) for p in pieces if len(p) >= cfg.min_points)
             if seg.length_m >= cfg.min_length_m and seg.rms_m <= cfg.max_rms_m
         ]
-        return LineFeatures(tuple(segments), self._corners(scan.stamp_ns, segments))
+        return tuple(segments)
 
     def _runs(self, points: FloatArray) -> list[tuple[FloatArray, bool]]:
         """Split consecutive points at gaps; the last run joins the first across the seam.
@@ -222,12 +236,8 @@ class LineExtractor:
         return merged
 
     def _corners(self, stamp_ns: int, segments: list[LineSegment]) -> Observations:
-        """Intersections of segment pairs whose ends meet at a steep enough angle.
-
-        The corner ``p`` solves ``[cos phi_i, sin phi_i] p = rho_i`` for both lines; its
-        covariance is ``J diag(rho1, phi1, rho2, phi2 variances) J^T`` with ``J`` by implicit
-        differentiation, mapped to (range, bearing).
-        """
+        """Intersections of segment pairs whose ends meet at a steep enough angle
+        (:func:`meeting`, :func:`intersection`), as range-bearing observations."""
         cfg = self.config
         ranges: list[float] = []
         bearings: list[float] = []
@@ -235,34 +245,61 @@ class LineExtractor:
         for i in range(len(segments)):
             for j in range(i + 1, len(segments)):
                 a, b = segments[i], segments[j]
-                crossing = abs(wrap_angle(a.phi_rad - b.phi_rad))
-                crossing = min(crossing, math.pi - crossing)
-                if crossing < cfg.corner_min_angle_rad:
+                if not meeting(a, b, cfg.corner_gap_m, cfg.corner_min_angle_rad):
                     continue
-                gap = float(np.min(np.hypot(*(a.endpoints[:, None] - b.endpoints[None]).T)))
-                if gap > cfg.corner_gap_m:
-                    continue
-                n = np.array([[math.cos(a.phi_rad), math.sin(a.phi_rad)],
-                              [math.cos(b.phi_rad), math.sin(b.phi_rad)]])
-                p = np.linalg.solve(n, [a.rho_m, b.rho_m])
-                n_inv = np.linalg.inv(n)
-                # d p / d(rho_a, phi_a, rho_b, phi_b) = N^-1 [e_a, t_a p, e_b, t_b p]
-                t_a = np.array([-math.sin(a.phi_rad), math.cos(a.phi_rad)])
-                t_b = np.array([-math.sin(b.phi_rad), math.cos(b.phi_rad)])
-                d = np.array([[1.0, -(t_a @ p), 0.0, 0.0], [0.0, 0.0, 1.0, -(t_b @ p)]])
-                jac = n_inv @ d
-                cov_p = jac @ np.diag([a.rho_var, a.phi_var, b.rho_var, b.phi_var]) @ jac.T
-                r = float(np.hypot(*p))
-                g = np.array([[p[0] / r, p[1] / r], [-p[1] / r**2, p[0] / r**2]])
+                p, cov_p = intersection(a, b)
+                r, bearing, cov = to_range_bearing(p, cov_p)
                 ranges.append(r)
-                bearings.append(math.atan2(p[1], p[0]))
-                covs.append(g @ cov_p @ g.T)
+                bearings.append(bearing)
+                covs.append(cov)
         return Observations(
             stamp_ns,
             np.array(ranges),
             np.array(bearings),
             np.array(covs).reshape(-1, 2, 2),
         )
+
+
+def meeting(a: LineSegment, b: LineSegment, gap_m: float, min_angle_rad: float) -> bool:
+    """Whether two segments meet at a corner: their nearest ends within ``gap_m`` and their
+    lines crossing at least ``min_angle_rad`` steeply."""
+    crossing = abs(wrap_angle(a.phi_rad - b.phi_rad))
+    crossing = min(crossing, math.pi - crossing)
+    if crossing < min_angle_rad:
+        return False
+    gap = float(np.min(np.hypot(*(a.endpoints[:, None] - b.endpoints[None]).T)))
+    return gap <= gap_m
+
+
+def intersection(a: LineSegment, b: LineSegment) -> tuple[FloatArray, FloatArray]:
+    """The point ``p`` on both lines and its 2x2 covariance.
+
+    ``p`` solves ``N p = (rho_a, rho_b)`` with ``N``'s rows ``[cos phi, sin phi]``; by implicit
+    differentiation ``dp / d(rho_a, phi_a, rho_b, phi_b) = N^-1 [[1, -t_a.p, 0, 0],
+    [0, 0, 1, -t_b.p]]`` (``t`` the lines' directions), so ``cov p = J blockdiag(C_a, C_b) J^T``
+    with each line's ``(rho, phi)`` covariance (Arras & Siegwart 1997, first order), the two
+    lines independent."""
+    n = np.array([[math.cos(a.phi_rad), math.sin(a.phi_rad)],
+                  [math.cos(b.phi_rad), math.sin(b.phi_rad)]])
+    n_inv = np.linalg.inv(n)
+    p = n_inv @ np.array([a.rho_m, b.rho_m])
+    t_a = np.array([-math.sin(a.phi_rad), math.cos(a.phi_rad)])
+    t_b = np.array([-math.sin(b.phi_rad), math.cos(b.phi_rad)])
+    d = np.array([[1.0, -(t_a @ p), 0.0, 0.0], [0.0, 0.0, 1.0, -(t_b @ p)]])
+    jac = n_inv @ d
+    c = np.zeros((4, 4))
+    c[:2, :2], c[2:, 2:] = a.cov(), b.cov()
+    cov_p = jac @ c @ jac.T
+    return p, cov_p
+
+
+def to_range_bearing(p: FloatArray, cov_p: FloatArray) -> tuple[float, float, FloatArray]:
+    """A base-frame point with its covariance as ``(range, bearing)`` and their covariance,
+    ``G cov G^T`` with ``G = d(r, b)/d(x, y)``."""
+    r = float(np.hypot(p[0], p[1]))
+    g = np.array([[p[0] / r, p[1] / r], [-p[1] / r**2, p[0] / r**2]])
+    cov = g @ cov_p @ g.T
+    return r, math.atan2(p[1], p[0]), 0.5 * (cov + cov.T)
 
 
 @dataclass(frozen=True, slots=True)

@@ -10,6 +10,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any, Protocol
 
+from twinslam.frontend.corners import CornerDetector
 from twinslam.frontend.errors import ConfigError, SourceError
 from twinslam.frontend.lines import LineExtractor, LineSegment
 from twinslam.frontend.measurements import observations_from_landmarks
@@ -24,6 +25,10 @@ from twinslam.frontend.types import (
     VelocitySample,
     WheelSample,
 )
+
+#: What a front end can take its landmark observations from: the fake landmark sensor (or a
+#: dataset's own), lidar cylinders, lidar corners and door edges, or both of the last two.
+SENSORS = ("fake", "lidar", "corners", "lidar+corners")
 
 
 class Detector(Protocol):
@@ -50,8 +55,9 @@ def noise_from_metadata(
 
 class FrontEnd:
     """The shared front end: odometry from wheels or velocities, observations from the fake
-    landmark sensor or from lidar cylinders.  Noise models come from the recording's metadata
-    (what the simulator or dataset reader knew) unless overridden."""
+    landmark sensor, lidar cylinders, or lidar corners and door edges
+    (:class:`~twinslam.frontend.corners.CornerDetector`).  Noise models come from the
+    recording's metadata (what the simulator or dataset reader knew) unless overridden."""
 
     def __init__(
         self,
@@ -63,11 +69,14 @@ class FrontEnd:
         landmark_noise: RangeBearingNoise | None = None,
         detector: Detector | None = None,
         lines: LineExtractor | None = None,
+        corners: CornerDetector | None = None,
     ) -> None:
-        if sensor not in ("fake", "lidar"):
-            raise ConfigError(f"sensor: {sensor!r} is not one of 'fake', 'lidar'")
-        if sensor == "lidar" and detector is None:
-            raise ConfigError("sensor 'lidar' needs a cylinder detector")
+        if sensor not in SENSORS:
+            raise ConfigError(f"sensor: {sensor!r} is not one of {', '.join(map(repr, SENSORS))}")
+        if sensor in ("lidar", "lidar+corners") and detector is None:
+            raise ConfigError(f"sensor {sensor!r} needs a cylinder detector")
+        if sensor in ("corners", "lidar+corners") and corners is None:
+            raise ConfigError(f"sensor {sensor!r} needs a corner detector")
         md = recording.metadata
         self.sensor = sensor
         self.wheel_noise: WheelNoise = noise_from_metadata(
@@ -84,6 +93,9 @@ class FrontEnd:
         self._uses_velocity = False
         self._detector = detector
         self._lines = lines
+        self._corners = corners
+        #: the last scan's wall segments (the corners and the compass share one extraction)
+        self._segments: tuple[ScanSample, tuple[LineSegment, ...]] | None = None
 
     @property
     def has_compass(self) -> bool:
@@ -93,7 +105,14 @@ class FrontEnd:
         """Wall segments of a scan for the structural compass (none when it is off)."""
         if self._lines is None or not isinstance(sample, ScanSample):
             return ()
-        return self._lines.extract(sample).segments
+        return self._segments_of(sample, self._lines)
+
+    def _segments_of(self, scan: ScanSample, lines: LineExtractor) -> tuple[LineSegment, ...]:
+        if self._segments is not None and self._segments[0] is scan:
+            return self._segments[1]
+        segments = lines.segments(scan)
+        self._segments = (scan, segments)
+        return segments
 
     def odometry(self, sample: WheelSample | VelocitySample) -> OdometryStep | None:
         if isinstance(sample, WheelSample):
@@ -108,8 +127,19 @@ class FrontEnd:
     def observations(self, sample: LandmarkSample | ScanSample) -> Observations | None:
         if self.sensor == "fake" and isinstance(sample, LandmarkSample):
             return observations_from_landmarks(sample, self.landmark_noise)
-        if self.sensor == "lidar" and isinstance(sample, ScanSample):
-            assert self._detector is not None
-            obs: Observations = self._detector.detect(sample).observations
-            return obs
-        return None
+        if self.sensor == "fake" or not isinstance(sample, ScanSample):
+            return None
+        parts: list[Observations] = []
+        if self._detector is not None and self.sensor in ("lidar", "lidar+corners"):
+            parts.append(self._detector.detect(sample).observations)
+        if self._corners is not None and self.sensor in ("corners", "lidar+corners"):
+            shared = self._corners.config.segmenter == "split_merge" and (
+                self._lines is None or self._lines.config == self._corners.lines
+            )
+            segments = (
+                self._segments_of(sample, self._lines or self._corners.split_merge)
+                if shared
+                else None
+            )
+            parts.append(self._corners.detect(sample, segments).observations)
+        return Observations.concatenate(sample.stamp_ns, parts) if parts else None

@@ -10,10 +10,14 @@ from __future__ import annotations
 import bisect
 import itertools
 import math
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
+from twinslam.frontend.errors import ConfigError
 from twinslam.frontend.se2 import Twist2D, wrap_angle
 from twinslam.sim.scenario import CommandConfig, ConstantTwist, TwistSequence, WaypointFollower
+
+if TYPE_CHECKING:
+    from twinslam.sim.world import WorldGeometry
 
 STOP = Twist2D(0.0, 0.0, 0.0)
 
@@ -87,8 +91,14 @@ class WaypointSource:
         return Twist2D(max(-wmax, min(wmax, omega)), v, 0.0)
 
 
-def make_source(cfg: CommandConfig) -> CommandSource:
-    """A fresh (stateful) command source for one run."""
+def make_source(cfg: CommandConfig, geometry: WorldGeometry | None = None) -> CommandSource:
+    """A fresh (stateful) command source for one run; a wall follower senses ``geometry``."""
+    if cfg.source == "wall_following":
+        from twinslam.sim.wall_follower import WallFollower
+
+        if geometry is None:
+            raise ConfigError("command source 'wall_following' needs the world's geometry")
+        return WallFollower(cfg.wall_following, geometry)
     if cfg.source == "constant":
         return ConstantSource(cfg.constant)
     if cfg.source == "sequence":

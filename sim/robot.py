@@ -86,7 +86,7 @@ def simulate_motion(scenario: Scenario, rng: np.random.Generator) -> Motion:
     max_rate = scenario.drive.max_wheel_rate_rad_s
     use_motor = scenario.drive.motor_commands
     geometry = WorldGeometry(scenario.world)
-    source = make_source(scenario.command)
+    source = make_source(scenario.command, geometry)
 
     n = periods * stride
     xs = np.empty(n + 1)

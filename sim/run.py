@@ -26,6 +26,7 @@ from twinslam.frontend.types import (
     TruthSample,
     WheelSample,
 )
+from twinslam.sim.features import wall_features
 from twinslam.sim.robot import Motion, simulate_motion
 from twinslam.sim.scenario import Scenario, SimNoise, load_scenario
 from twinslam.sim.sensors import simulate_landmarks, simulate_scans
@@ -56,7 +57,8 @@ def simulate(
     (``base_scan`` frame) and :class:`LandmarkSample` (fake sensor, true ids); its metadata has
     ``world``, ``seed``, ``sim`` (the effective scenario as a dict), ``wheel_noise`` (the
     :class:`WheelNoise` matching the simulated slip), ``landmark_noise`` (the fake sensor's
-    :class:`RangeBearingNoise`, ``None`` when it is exact) and ``lidar_range_std_m``.
+    :class:`RangeBearingNoise`, ``None`` when it is exact) and ``lidar_range_std_m``; its
+    ``true_features`` are the world's corners and door edges (:mod:`twinslam.sim.features`).
     """
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     if noise is not None:
@@ -95,6 +97,7 @@ def simulate(
         initial_pose=sc.start,
         true_landmarks=landmarks,
         metadata=metadata,
+        true_features=wall_features(sc.world),
     )
 
 

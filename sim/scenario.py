@@ -143,11 +143,63 @@ class Cylinders:
 
 
 @dataclass(frozen=True, slots=True)
+class WallRings:
+    """Walls as closed polygons ("rings"), vertices as parallel arrays: vertex ``i`` at
+    ``(x_m[i], y_m[i])`` belongs to ring ``ring[i]``; a ring's vertices are consecutive and it
+    closes from its last vertex back to its first.  Ring 0 is the outer boundary (free space
+    inside it), every other ring a solid block (free space outside it), as the rooms and
+    pillars of a building.  With rings given they, not the arena's rectangle, are the walls
+    the lidar sees and the robot bumps into; the arena must then enclose them.
+    """
+
+    x_m: tuple[float, ...] = ()
+    y_m: tuple[float, ...] = ()
+    ring: tuple[int, ...] = ()
+
+    def __post_init__(self) -> None:
+        n = len(self.x_m)
+        if len(self.y_m) != n or len(self.ring) != n:
+            raise ConfigError(
+                f"x_m, y_m and ring must have equal lengths, got {n}, {len(self.y_m)}, "
+                f"{len(self.ring)}"
+            )
+        if not all(math.isfinite(v) for v in (*self.x_m, *self.y_m)):
+            raise ConfigError("x_m and y_m must be finite")
+        steps = np.diff(np.array(self.ring, dtype=np.int64))
+        if n and (self.ring[0] != 0 or not np.isin(steps, (0, 1)).all()):
+            raise ConfigError("ring: vertices must be grouped by ring, numbered 0, 1, 2, ...")
+        for r in sorted(set(self.ring)):
+            if self.ring.count(r) < 3:
+                raise ConfigError(f"ring {r} has {self.ring.count(r)} vertices (at least 3)")
+
+    def __bool__(self) -> bool:
+        return len(self.x_m) > 0
+
+    def polygons(self) -> list[FloatArray]:
+        """Each ring's ``(k, 2)`` vertices, ring 0 first."""
+        xy = np.column_stack([np.array(self.x_m, dtype=np.float64),
+                              np.array(self.y_m, dtype=np.float64)]).reshape(-1, 2)
+        ring = np.array(self.ring, dtype=np.int64)
+        return [xy[ring == r] for r in range(int(ring.max()) + 1)] if len(ring) else []
+
+    def segments(self) -> FloatArray:
+        """Every wall of every ring as ``(s, 2, 2)`` segments."""
+        out = [np.stack([p, np.roll(p, -1, axis=0)], axis=1) for p in self.polygons()]
+        return np.concatenate(out) if out else np.zeros((0, 2, 2))
+
+
+@dataclass(frozen=True, slots=True)
 class World:
-    """The arena's walls and the cylinders inside it (all wholly inside the walls)."""
+    """The arena's walls (or, when given, the wall rings inside it) and the cylinders inside
+    (all wholly inside the arena)."""
 
     arena: Arena = field(default_factory=Arena)
     cylinders: Cylinders = field(default_factory=Cylinders)
+    walls: WallRings = field(default_factory=WallRings)
+
+    def wall_segments(self) -> FloatArray:
+        """The walls the lidar sees: the rings' where given, else the arena's four."""
+        return self.walls.segments() if self.walls else self.arena.wall_segments()
 
     def __post_init__(self) -> None:
         x0, x1, y0, y1 = self.arena.bounds
@@ -246,13 +298,68 @@ class WaypointFollower:
 
 
 @dataclass(frozen=True, slots=True)
+class WallFollowing:
+    """Follow the wall on the left and turn left at every opening wide enough
+    (:class:`twinslam.sim.wall_follower.WallFollower`, the states of a corridor navigator).
+
+    - ``speed_m_s`` going straight, ``slow_speed_m_s`` once anything ahead is nearer than
+      ``slow_distance_m``; nearer than ``stop_distance_m`` the robot turns away in place.
+    - ``wall_distance_m``: the distance kept from the left wall; ``distance_gain`` [rad/m]
+      and ``heading_gain`` [1/s] steer towards it and parallel to the wall.
+    - ``reorient_rad``: off parallel by more than this, the robot stops and turns in place
+      until within ``align_rad``.
+    - ``opening_range_m``: the left side is open where the beam square to the left reaches
+      farther than this; an open stretch at least ``opening_min_width_m`` long is an opening to
+      turn into (narrower gaps, such as doors, are passed); the robot then turns left by 90
+      degrees in place at ``turn_omega_rad_s`` and drives on until the left wall is back.
+    - ``laps``: the run stops after this many left turns divided by four (a rectangular
+      loop), or at the scenario's end.
+    """
+
+    speed_m_s: float = 0.4
+    slow_speed_m_s: float = 0.1
+    slow_distance_m: float = 0.6
+    stop_distance_m: float = 0.35
+    wall_distance_m: float = 1.0
+    distance_gain: float = 0.5
+    heading_gain: float = 1.5
+    reorient_rad: float = math.radians(15.0)
+    align_rad: float = math.radians(2.0)
+    max_omega_rad_s: float = 0.6
+    turn_omega_rad_s: float = 0.5
+    opening_range_m: float = 2.5
+    opening_min_width_m: float = 1.0
+    laps: int = 2
+
+    def __post_init__(self) -> None:
+        _positive(
+            "",
+            speed_m_s=self.speed_m_s,
+            slow_speed_m_s=self.slow_speed_m_s,
+            slow_distance_m=self.slow_distance_m,
+            stop_distance_m=self.stop_distance_m,
+            wall_distance_m=self.wall_distance_m,
+            reorient_rad=self.reorient_rad,
+            align_rad=self.align_rad,
+            max_omega_rad_s=self.max_omega_rad_s,
+            turn_omega_rad_s=self.turn_omega_rad_s,
+            opening_range_m=self.opening_range_m,
+            opening_min_width_m=self.opening_min_width_m,
+        )
+        _nonnegative("", distance_gain=self.distance_gain, heading_gain=self.heading_gain)
+        if self.laps < 1:
+            raise ConfigError(f"laps must be >= 1, got {self.laps}")
+
+
+@dataclass(frozen=True, slots=True)
 class CommandConfig:
     """Which command source drives the robot, and the parameters of each source."""
 
-    source: Literal["constant", "sequence", "waypoints"] = "constant"
+    source: Literal["constant", "sequence", "waypoints", "wall_following"] = "constant"
     constant: ConstantTwist = field(default_factory=ConstantTwist)
     sequence: TwistSequence = field(default_factory=TwistSequence)
     waypoints: WaypointFollower = field(default_factory=WaypointFollower)
+    wall_following: WallFollowing = field(default_factory=WallFollowing)
 
     def __post_init__(self) -> None:
         if self.source == "sequence" and not self.sequence.durations_s:

@@ -1,6 +1,6 @@
 """Geometry of the world: ray casting against cylinders and walls, and collision resolution.
 
-Hand-written on purpose: the world is circles and four segments, for which the closed-form
+Hand-written on purpose: the world is circles and a few segments, for which the closed-form
 intersections below are exact and, vectorised with numpy over every beam of every scan, far
 faster than a general geometry library.
 
@@ -34,7 +34,9 @@ class WorldGeometry:
         self.world = world
         self.centers: FloatArray = world.cylinders.centers()
         self.radii: FloatArray = world.cylinders.radii()
-        self.segments: FloatArray = world.arena.wall_segments()
+        self.segments: FloatArray = world.wall_segments()
+        #: walls a disc is pushed out of, beyond the arena's rectangle (the wall rings)
+        self._walls: FloatArray = world.walls.segments()
         self.bounds = world.arena.bounds
         self._cyl = [
             (float(c[0]), float(c[1]), float(r))
@@ -104,7 +106,18 @@ class WorldGeometry:
         for cx, cy, r in self._cyl:
             d = math.hypot(x - cx, y - cy)
             depth = max(depth, radius_m + r - d)
+        if len(self._walls):
+            depth = max(depth, radius_m - float(np.min(self._wall_distances(x, y)[0])))
         return depth
+
+    def _wall_distances(self, x: float, y: float) -> tuple[FloatArray, FloatArray]:
+        """Distance from ``(x, y)`` to each ring wall and the nearest point on it ``(s, 2)``."""
+        a = self._walls[:, 0, :]
+        e = self._walls[:, 1, :] - a
+        s = np.clip(((x - a[:, 0]) * e[:, 0] + (y - a[:, 1]) * e[:, 1])
+                    / np.maximum((e * e).sum(axis=1), 1e-18), 0.0, 1.0)
+        near = a + s[:, None] * e
+        return np.hypot(x - near[:, 0], y - near[:, 1]), near
 
     def resolve(self, x: float, y: float, radius_m: float) -> tuple[float, float, bool]:
         """Push a disc out of the cylinders and walls; the heading is not touched.
@@ -132,6 +145,14 @@ class WorldGeometry:
             ny = min(max(y, y0 + radius_m), y1 - radius_m)
             if nx != x or ny != y:
                 x, y, moved = nx, ny, True
+            if len(self._walls):
+                dist, near = self._wall_distances(x, y)
+                for k in np.flatnonzero(dist < radius_m):  # away from the wall's nearest point
+                    d = float(np.hypot(x - near[k, 0], y - near[k, 1]))
+                    if d > 1e-12:
+                        x = float(near[k, 0] + (x - near[k, 0]) * radius_m / d)
+                        y = float(near[k, 1] + (y - near[k, 1]) * radius_m / d)
+                        moved = True
             collided = collided or moved
             if not moved:
                 break
