@@ -4,12 +4,14 @@ For every scan of a simulated run (1 cm range noise by default) the detector
 (:class:`twinslam.frontend.corners.CornerDetector`) runs with each segmenter (split-and-merge,
 iterative Hough).  A detection placed with the true pose is right when a true feature of its
 kind (:func:`twinslam.sim.features.wall_features`) lies within ``--gate`` metres.  A true
-feature is *visible* when it is within ``--visible-range`` of the lidar, inside the field of
-view, and the ray to it is not blocked short of it by a wall.  Printed per segmenter:
-precision (right / detections), recall (visible features detected / visible), RMS position
-error of the right detections, mean NEES of their (range, bearing) errors against the
-detector's covariance (2 for a covariance that matches the real error), and milliseconds per
-scan for segments + features.
+feature is *visible* in a scan when it is within ``--visible-range`` of the lidar and its walls
+(both for a corner, one for a door edge) are each hit by at least ``LineConfig.min_points`` of
+the scan's beams within ``--near`` metres of the vertex: enough for a segment to be fitted.
+Printed per segmenter: precision (right / detections), recall (visible features detected /
+visible), RMS position error of the right detections, the NEES of their (range, bearing)
+errors against the detector's covariance (mean, median, and the share inside the 95 % band of
+chi-square with 2 degrees of freedom, per kind) and milliseconds per scan for segments and
+features.
 
     .venv/bin/python bench/bench_corners.py --world corridor --seeds 1 2 --duration 120
 """
@@ -22,33 +24,63 @@ import time
 from dataclasses import replace
 
 import numpy as np
+from scipy.stats import chi2
 
 from twinslam.frontend.corners import CornerConfig, CornerDetector
 from twinslam.frontend.lines import LineConfig
 from twinslam.frontend.se2 import wrap_angles
-from twinslam.frontend.types import ScanSample, TruthSample
+from twinslam.frontend.types import LandmarkKind, ScanSample, TruthSample
 from twinslam.sim.run import simulate
 from twinslam.sim.scenario import SimNoise, load_scenario
 from twinslam.sim.world import WorldGeometry
 
 
+def wall_hits(
+    geometry: WorldGeometry, origin: np.ndarray, angles: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """For each beam, the wall it hits first (-1: a cylinder or nothing) and the hit point."""
+    u = np.column_stack([np.cos(angles), np.sin(angles)])
+    o = np.repeat(origin[None, :], len(angles), axis=0)
+    t = geometry.cast_segments(o, u)
+    wall = np.argmin(t, axis=1)
+    best = t[np.arange(len(angles)), wall]
+    if len(geometry.radii):
+        best_c = geometry.cast_circles(o, u).min(axis=1)
+        wall = np.where(best_c < best, -1, wall)
+    wall = np.where(np.isfinite(best), wall, -1)
+    return wall, o + np.where(np.isfinite(best), best, 0.0)[:, None] * u
+
+
 def visible(
     geometry: WorldGeometry,
     origin: np.ndarray,
-    heading: float,
-    scan: ScanSample,
-    points: np.ndarray,
+    angles: np.ndarray,
+    features: np.ndarray,
+    kinds: np.ndarray,
+    *,
     max_range_m: float,
+    min_beams: int,
+    near_m: float,
 ) -> np.ndarray:
-    """Which true features are in view: in range, in the field of view, not occluded."""
-    d = np.hypot(*(points - origin).T)
-    ang = np.arctan2(points[:, 1] - origin[1], points[:, 0] - origin[0])
-    n = len(scan.ranges)
-    fov = abs(scan.angle_increment) * n
-    rel = (wrap_angles(ang - heading - scan.angle_min)) % (2 * math.pi)
-    in_fov = rel <= fov if fov < 2 * math.pi - 1e-6 else np.ones(len(points), dtype=bool)
-    hit = geometry.cast_rays(np.repeat(origin[None, :], len(points), axis=0), ang)
-    return (d <= max_range_m) & in_fov & (hit >= d - 0.02)
+    """Which true features this scan could show: within ``max_range_m``, and each wall that
+    ends at a corner (one of the walls at a door edge) hit by at least ``min_beams`` of the
+    scan's beams within ``near_m`` of the vertex (what a segment needs to be fitted)."""
+    wall, hit = wall_hits(geometry, origin, angles)
+    seg = geometry.segments
+    out = np.zeros(len(features), dtype=bool)
+    for k, p in enumerate(features):
+        if float(np.hypot(*(p - origin))) > max_range_m:
+            continue
+        ends = np.flatnonzero(
+            (np.hypot(*(seg[:, 0] - p).T) < 1e-9) | (np.hypot(*(seg[:, 1] - p).T) < 1e-9)
+        )
+        seen = [
+            int(np.sum((wall == w) & (np.hypot(*(hit - p).T) <= near_m))) >= min_beams
+            for w in ends
+        ]
+        need_all = kinds[k] == int(LandmarkKind.CORNER)
+        out[k] = bool(seen) and (all(seen) if need_all else any(seen))
+    return out
 
 
 def main() -> None:
@@ -59,15 +91,19 @@ def main() -> None:
     ap.add_argument("--gate", type=float, default=0.1, help="right detection within [m]")
     ap.add_argument("--visible-range", type=float, default=3.5, help="recall counted within [m]")
     ap.add_argument("--range-std", type=float, default=0.01, help="lidar range noise [m]")
+    ap.add_argument("--near", type=float, default=1.0,
+                    help="a wall counts as seen near a vertex within this distance [m]")
     args = ap.parse_args()
 
     scenario = load_scenario(args.world)
     noise = replace(SimNoise(), lidar_range_std_m=args.range_std)
     geometry = WorldGeometry(scenario.world)
+    lines = LineConfig()
     for segmenter in ("split_merge", "hough"):
         det_n = right = seen = found = 0
         sq: list[float] = []
         nees: list[float] = []
+        nees_kind: dict[int, list[float]] = {}
         elapsed = 0.0
         scans = 0
         for seed in args.seeds:
@@ -75,9 +111,7 @@ def main() -> None:
             assert rec.true_features is not None
             truth = {s.stamp_ns: s.pose for s in rec.of_type(TruthSample)}
             feats = rec.true_features
-            detector = CornerDetector(
-                CornerConfig(segmenter=segmenter), LineConfig(), rec.robot
-            )
+            detector = CornerDetector(CornerConfig(segmenter=segmenter), lines, rec.robot)
             mount = rec.robot.lidar_mount
             for scan in rec.of_type(ScanSample):
                 t0 = time.perf_counter()
@@ -86,8 +120,10 @@ def main() -> None:
                 scans += 1
                 pose = truth[scan.stamp_ns]
                 lidar = pose @ mount
-                vis = visible(geometry, lidar.translation, lidar.theta, scan,
-                              feats.positions, args.visible_range)
+                angles = lidar.theta + scan.angles()
+                vis = visible(geometry, lidar.translation, angles, feats.positions,
+                              feats.kind_array(), max_range_m=args.visible_range,
+                              min_beams=lines.min_points, near_m=args.near)
                 kinds = obs.kind_array()
                 pts = pose.apply(obs.points()) if len(obs) else np.zeros((0, 2))
                 hit_true: set[int] = set()
@@ -107,7 +143,9 @@ def main() -> None:
                         h = np.array([np.hypot(*local), math.atan2(local[1], local[0])])
                         y = z - h
                         y[1] = float(wrap_angles(np.array([y[1]]))[0])
-                        nees.append(float(y @ np.linalg.solve(obs.cov[i], y)))
+                        value = float(y @ np.linalg.solve(obs.cov[i], y))
+                        nees.append(value)
+                        nees_kind.setdefault(int(kinds[i]), []).append(value)
                 seen += int(vis.sum())
                 found += sum(1 for j in np.flatnonzero(vis) if j in hit_true)
         precision = right / det_n if det_n else math.nan
@@ -120,6 +158,14 @@ def main() -> None:
             f"NEES mean {np.mean(nees):6.2f} median {np.median(nees):5.2f}  "
             f"{1e3 * elapsed / max(scans, 1):6.3f} ms/scan"
         )
+        lo, hi = chi2.ppf([0.025, 0.975], 2)
+        for kind, values in sorted(nees_kind.items()):
+            v = np.asarray(values)
+            inside = float(np.mean((v >= lo) & (v <= hi)))
+            print(f"    {LandmarkKind(kind).label:10s} {len(v):6d} right, NEES mean "
+                  f"{v.mean():6.2f} median {np.median(v):5.2f}, {100 * inside:5.1f} % inside "
+                  f"the 95 % band [{lo:.3f}, {hi:.2f}] of chi-square(2) (below "
+                  f"{100 * np.mean(v < lo):4.1f} %, above {100 * np.mean(v > hi):4.1f} %)")
 
 
 if __name__ == "__main__":

@@ -12,11 +12,14 @@ transform of :mod:`twinslam.frontend.hough`.  Two kinds of point landmark are re
   (:func:`~twinslam.frontend.lines.intersection`).
 - **Door edge** (:attr:`LandmarkKind.DOOR_EDGE`): a *convex* wall vertex, the end of a wall with
   free space beyond it: a door jamb, the mouth of an alcove, the outside of a corner.  Seen as
-  one segment, a segment end is a door edge when the beam just beyond it passes the wall's line:
-  with ``t*`` the range at which that beam would meet the fitted line, its reading is more than
-  ``edge_min_depth_m`` beyond ``t*`` or a no-return although ``t*`` is that much within the
-  scanner's range.  A reading short of ``t*`` is an occluder (no edge); one at ``t*`` is the
-  same wall continuing past a gap.  The wall's true end lies between the last hit and the
+  one segment, a segment end is a door edge when the beams just beyond it pass the wall's line:
+  with ``t*`` the range at which such a beam would meet the fitted line, its reading lies more
+  than ``edge_min_depth_m`` behind the line (perpendicular to it), or it returns nothing
+  although ``t*`` is well within the scanner's range.  A reading in front of the line is an
+  occluder (no edge), one on it the same wall continuing past a gap; a door's side wall seen
+  at a grazing angle lies just behind the line at first, hence several beams are looked at;
+  beams on the line past a gap the segment did not bridge move its end on.  The wall's true
+  end lies between the last hit and the
   point ``q`` where the next beam would have met the line: the landmark is placed half way,
   across the wall with the line's variance there, along the wall with the variance of a
   uniform spread over that interval (``|q - e|^2 / 12``) plus ``edge_along_std_m^2``.  Seen
@@ -40,6 +43,7 @@ from typing import Literal
 import numpy as np
 
 from twinslam.frontend.checks import require_choice, require_nonnegative, require_positive
+from twinslam.frontend.errors import ConfigError
 from twinslam.frontend.hough import HoughConfig, HoughExtractor
 from twinslam.frontend.lines import (
     LineConfig,
@@ -71,8 +75,10 @@ class CornerConfig:
     - ``max_range_m``: features farther from the scanner are dropped.
     - ``edge_margin_rad``: for a scan narrower than a full turn, features within this angle of
       the first or last beam are dropped.
-    - ``edge_min_depth_m``: the beam beyond a segment end must pass the wall's line by this
-      much for the end to be a door edge.
+    - ``edge_beams``, ``edge_min_depth_m``: one of the first ``edge_beams`` beams beyond a
+      segment end must pass the wall's line by ``edge_min_depth_m`` (perpendicular to it), or
+      return nothing where the line is within the scanner's range by ``edge_range_margin_m``,
+      for the end to be a door edge; a beam short of the line by as much is an occluder.
     - ``edge_along_std_m``: standard deviation added along the wall to a door edge placed at a
       segment end (the wall's end is rounded or chamfered on this scale).
     - ``door_edges``: detect door edges at all (off: corners only).
@@ -82,7 +88,9 @@ class CornerConfig:
     segmenter: Segmenter = "split_merge"
     max_range_m: float = 4.5
     edge_margin_rad: float = math.radians(5.0)
-    edge_min_depth_m: float = 0.3
+    edge_beams: int = 3
+    edge_min_depth_m: float = 0.05
+    edge_range_margin_m: float = 0.3
     edge_along_std_m: float = 0.02
     door_edges: bool = True
     hough: HoughConfig = field(default_factory=HoughConfig)
@@ -90,8 +98,13 @@ class CornerConfig:
     def __post_init__(self) -> None:
         require_choice("corners", "segmenter", self.segmenter, ("split_merge", "hough"))
         require_positive(
-            "corners", max_range_m=self.max_range_m, edge_min_depth_m=self.edge_min_depth_m
+            "corners",
+            max_range_m=self.max_range_m,
+            edge_min_depth_m=self.edge_min_depth_m,
+            edge_range_margin_m=self.edge_range_margin_m,
         )
+        if self.edge_beams < 1:
+            raise ConfigError(f"corners.edge_beams must be >= 1, got {self.edge_beams}")
         require_nonnegative(
             "corners", edge_margin_rad=self.edge_margin_rad, edge_along_std_m=self.edge_along_std_m
         )
@@ -140,6 +153,7 @@ class CornerDetector:
             features += self._edges(scan, segs)
         return CornerFeatures(segs, self._observations(scan, features))
 
+
     def features(self, scan: ScanSample, lines: LineFeatures) -> CornerFeatures:
         """The features from a line extraction already made of ``scan``."""
         return self.detect(scan, lines.segments)
@@ -162,15 +176,12 @@ class CornerDetector:
     def _edges(self, scan: ScanSample, segs: tuple[LineSegment, ...]) -> list[_Feature]:
         """Segment ends with free space beyond (module docstring), not meeting another
         segment."""
-        cfg = self.config
         n = len(scan.ranges)
         if n < 2:
             return []
         full = abs(scan.angle_increment) * n >= 2.0 * math.pi - 1.5 * abs(scan.angle_increment)
         ranges = np.asarray(scan.ranges, dtype=np.float64)
-        scan_to_base = self._mount
         base_to_scan = self._mount.inverse()
-        origin = np.array([self._mount.x, self._mount.y])
         ends = np.array([seg.endpoints for seg in segs]).reshape(-1, 2)
         owner = np.repeat(np.arange(len(segs)), 2)
         near = np.hypot(*(ends[:, None, :] - ends[None, :, :]).transpose(2, 0, 1))
@@ -190,28 +201,56 @@ class CornerDetector:
                 if meets[2 * s_idx + e]:
                     continue
                 step = _outward(int(beams[e]), int(beams[1 - e]), n, full)
-                nxt = int(beams[e]) + step
-                if full:
-                    nxt %= n
-                elif not 0 <= nxt < n:
-                    continue  # the field of view cuts the segment here
-                angle = scan.angle_min + nxt * scan.angle_increment
-                direction = scan_to_base.rotation() @ np.array([math.cos(angle), math.sin(angle)])
-                normal = np.array([math.cos(seg.phi_rad), math.sin(seg.phi_rad)])
-                along = float(direction @ normal)
-                if along <= 1e-6:
-                    continue  # the next beam runs away from the wall's line: no evidence
-                t_star = (seg.rho_m - float(origin @ normal)) / along
-                reading = float(ranges[nxt])
-                returned = math.isfinite(reading) and scan.range_min <= reading <= scan.range_max
-                if returned:
-                    if reading <= t_star + cfg.edge_min_depth_m:
-                        continue  # an occluder, or the same wall past a gap
-                elif t_star + cfg.edge_min_depth_m > scan.range_max:
-                    continue  # the wall may go on beyond the scanner's reach
-                q = origin + t_star * direction
-                out.append(self._edge_at(seg, end, q))
+                found = self._beyond(scan, ranges, seg, int(beams[e]), step, full)
+                if found is None:
+                    continue
+                last, q = found
+                out.append(self._edge_at(seg, end if last is None else last, q))
         return out
+
+    def _beyond(
+        self,
+        scan: ScanSample,
+        ranges: FloatArray,
+        seg: LineSegment,
+        beam: int,
+        step: int,
+        full: bool,
+    ) -> tuple[FloatArray | None, FloatArray] | None:
+        """Whether the beams past a segment's end beam pass the wall's line (module
+        docstring): ``(last, q)``, the last of them still on the line (``None``: the segment's
+        own end) and the point where the first one behind it meets the line; else ``None``."""
+        cfg = self.config
+        n = len(ranges)
+        origin = np.array([self._mount.x, self._mount.y])
+        normal = np.array([math.cos(seg.phi_rad), math.sin(seg.phi_rad)])
+        last: FloatArray | None = None
+        for k in range(1, cfg.edge_beams + 1):
+            nxt = beam + k * step
+            if full:
+                nxt %= n
+            elif not 0 <= nxt < n:
+                return None  # the field of view cuts the segment here
+            angle = scan.angle_min + nxt * scan.angle_increment + self._mount.theta
+            direction = np.array([math.cos(angle), math.sin(angle)])
+            along = float(direction @ normal)
+            if along <= 1e-6:
+                return None  # the beam runs away from the wall's line: no evidence
+            t_star = (seg.rho_m - float(origin @ normal)) / along
+            q = origin + t_star * direction
+            reading = float(ranges[nxt])
+            if math.isfinite(reading) and scan.range_min <= reading <= scan.range_max:
+                depth = (reading - t_star) * along  # behind the line, perpendicular to it
+                if depth < -cfg.edge_min_depth_m:
+                    return None  # an occluder in front of the wall
+                if depth > cfg.edge_min_depth_m:
+                    return last, q
+                last = q  # the same wall, past a gap the segment did not bridge
+            elif t_star + cfg.edge_range_margin_m <= scan.range_max:
+                return last, q  # no return where the wall would have been in reach
+            else:
+                return None  # the wall may go on beyond the scanner's reach
+        return None
 
     def _edge_at(self, seg: LineSegment, end: FloatArray, q: FloatArray) -> _Feature:
         """The door edge between the last hit ``end`` and the next beam's point ``q``."""

@@ -142,6 +142,19 @@ def fit_line(points: FloatArray, range_std_m: float = 0.0) -> LineSegment:
     )
 
 
+def tls_rms(points: FloatArray) -> float:
+    """The residual RMS of the total-least-squares line through ``(n, 2)`` points, from the
+    smaller eigenvalue of their 2x2 scatter in closed form (``rms = sqrt(lambda_min / n)``):
+    :func:`fit_line`'s ``rms_m`` without the rest of the fit."""
+    centred = points - points.mean(axis=0)
+    sxx = float(centred[:, 0] @ centred[:, 0])
+    syy = float(centred[:, 1] @ centred[:, 1])
+    sxy = float(centred[:, 0] @ centred[:, 1])
+    half_trace = 0.5 * (sxx + syy)
+    lam = half_trace - math.sqrt(max(0.25 * (sxx - syy) ** 2 + sxy * sxy, 0.0))
+    return math.sqrt(max(lam, 0.0) / len(points))
+
+
 def _split(points: FloatArray, tolerance: float, out: list[tuple[int, int]], start: int) -> None:
     """Recursive split: cut a run at its point farthest from the chord (Douglas-Peucker)."""
     n = len(points)
@@ -228,7 +241,7 @@ class LineExtractor:
             if merged:
                 union = np.vstack([merged[-1], piece])
                 gap = float(np.hypot(*(piece[0] - merged[-1][-1])))  # pieces share an end
-                residual = fit_line(union).rms_m if len(union) > 2 else 0.0
+                residual = tls_rms(union) if len(union) > 2 else 0.0
                 if gap <= self.config.max_gap_m and residual <= self.config.max_rms_m:
                     merged[-1] = union
                     continue
