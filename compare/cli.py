@@ -24,7 +24,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Final
 
-from twinslam.compare import __version__
+from twinslam.compare import __version__, cli_ablation
 from twinslam.frontend.errors import ConfigError, InputError, TwinslamError
 
 if TYPE_CHECKING:
@@ -127,6 +127,7 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument("--out", type=Path, default=Path("results/demo"), help="result folder")
     demo.add_argument("--seed", type=_seed, default=0)
     _progress_option(demo)
+    cli_ablation.add_parser(sub, _seed, _progress_option)
     return parser
 
 
@@ -507,7 +508,13 @@ def cmd_bag_info(a: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = {"run": cmd_run, "simulate": cmd_simulate, "bag-info": cmd_bag_info, "demo": cmd_demo}
+COMMANDS = {
+    "run": cmd_run,
+    "simulate": cmd_simulate,
+    "bag-info": cmd_bag_info,
+    "demo": cmd_demo,
+    "ablation": cli_ablation.command,
+}
 
 
 class _Terminated(BaseException):
