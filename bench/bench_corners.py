@@ -5,13 +5,15 @@ For every scan of a simulated run (1 cm range noise by default) the detector
 iterative Hough).  A detection placed with the true pose is right when a true feature of its
 kind (:func:`twinslam.sim.features.wall_features`) lies within ``--gate`` metres.  A true
 feature is *visible* in a scan when it is within ``--visible-range`` of the lidar and its walls
-(both for a corner, one for a door edge) are each hit by at least ``LineConfig.min_points`` of
-the scan's beams within ``--near`` metres of the vertex: enough for a segment to be fitted.
+(both for a corner, one for a door edge) are each hit by a run of consecutive beams, within the
+scanner's range, that reaches to within half of ``LineConfig.corner_gap_m`` of the vertex and
+has at least ``LineConfig.min_points`` beams within ``--near`` metres of it: the walls seen up to
+the vertex, enough for segments to be fitted and to meet there.
 Printed per segmenter: precision (right / detections), recall (visible features detected /
 visible), RMS position error of the right detections, the NEES of their (range, bearing)
 errors against the detector's covariance (mean, median, and the share inside the 95 % band of
-chi-square with 2 degrees of freedom, per kind) and milliseconds per scan for segments and
-features.
+chi-square with 2 degrees of freedom, per kind) and the CPU time per scan for segments and
+features (``time.process_time``: on a shared machine the wall time counts other work).
 
     .venv/bin/python bench/bench_corners.py --world corridor --seeds 1 2 --duration 120
 """
@@ -36,9 +38,10 @@ from twinslam.sim.world import WorldGeometry
 
 
 def wall_hits(
-    geometry: WorldGeometry, origin: np.ndarray, angles: np.ndarray
+    geometry: WorldGeometry, origin: np.ndarray, angles: np.ndarray, range_max_m: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """For each beam, the wall it hits first (-1: a cylinder or nothing) and the hit point."""
+    """For each beam, the wall it hits first within the scanner's reach (-1: a cylinder, or
+    nothing within ``range_max_m``) and the hit point."""
     u = np.column_stack([np.cos(angles), np.sin(angles)])
     o = np.repeat(origin[None, :], len(angles), axis=0)
     t = geometry.cast_segments(o, u)
@@ -47,8 +50,20 @@ def wall_hits(
     if len(geometry.radii):
         best_c = geometry.cast_circles(o, u).min(axis=1)
         wall = np.where(best_c < best, -1, wall)
-    wall = np.where(np.isfinite(best), wall, -1)
+    wall = np.where(np.isfinite(best) & (best <= range_max_m), wall, -1)
     return wall, o + np.where(np.isfinite(best), best, 0.0)[:, None] * u
+
+
+def _seen_to(on_wall: np.ndarray, dist: np.ndarray, *, near_m: float, reach_m: float,
+             min_beams: int) -> bool:
+    """Whether consecutive beams (in scan order) hit one wall from within ``reach_m`` of the
+    vertex, at least ``min_beams`` of them within ``near_m``."""
+    idx = np.flatnonzero(on_wall & (dist <= near_m))
+    if len(idx) < min_beams or float(dist[idx].min()) > reach_m:
+        return False
+    start = int(idx[np.argmin(dist[idx])])
+    run = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
+    return any(start in r and len(r) >= min_beams for r in run)
 
 
 def visible(
@@ -61,11 +76,13 @@ def visible(
     max_range_m: float,
     min_beams: int,
     near_m: float,
+    range_max_m: float,
+    reach_m: float,
 ) -> np.ndarray:
     """Which true features this scan could show: within ``max_range_m``, and each wall that
     ends at a corner (one of the walls at a door edge) hit by at least ``min_beams`` of the
     scan's beams within ``near_m`` of the vertex (what a segment needs to be fitted)."""
-    wall, hit = wall_hits(geometry, origin, angles)
+    wall, hit = wall_hits(geometry, origin, angles, range_max_m)
     seg = geometry.segments
     out = np.zeros(len(features), dtype=bool)
     for k, p in enumerate(features):
@@ -74,10 +91,9 @@ def visible(
         ends = np.flatnonzero(
             (np.hypot(*(seg[:, 0] - p).T) < 1e-9) | (np.hypot(*(seg[:, 1] - p).T) < 1e-9)
         )
-        seen = [
-            int(np.sum((wall == w) & (np.hypot(*(hit - p).T) <= near_m))) >= min_beams
-            for w in ends
-        ]
+        dist = np.hypot(*(hit - p).T)
+        seen = [_seen_to(wall == w, dist, near_m=near_m, reach_m=reach_m, min_beams=min_beams)
+                for w in ends]
         need_all = kinds[k] == int(LandmarkKind.CORNER)
         out[k] = bool(seen) and (all(seen) if need_all else any(seen))
     return out
@@ -114,16 +130,18 @@ def main() -> None:
             detector = CornerDetector(CornerConfig(segmenter=segmenter), lines, rec.robot)
             mount = rec.robot.lidar_mount
             for scan in rec.of_type(ScanSample):
-                t0 = time.perf_counter()
+                t0 = time.process_time()
                 obs = detector.detect(scan).observations
-                elapsed += time.perf_counter() - t0
+                elapsed += time.process_time() - t0
                 scans += 1
                 pose = truth[scan.stamp_ns]
                 lidar = pose @ mount
                 angles = lidar.theta + scan.angles()
                 vis = visible(geometry, lidar.translation, angles, feats.positions,
                               feats.kind_array(), max_range_m=args.visible_range,
-                              min_beams=lines.min_points, near_m=args.near)
+                              min_beams=lines.min_points, near_m=args.near,
+                              range_max_m=scan.range_max,
+                              reach_m=0.5 * lines.corner_gap_m)
                 kinds = obs.kind_array()
                 pts = pose.apply(obs.points()) if len(obs) else np.zeros((0, 2))
                 hit_true: set[int] = set()
@@ -156,7 +174,7 @@ def main() -> None:
             f"precision {100 * precision:6.2f} %  recall {100 * recall:6.2f} % "
             f"(of {seen} visible within {args.visible_range} m)  RMS {1e3 * rms:6.1f} mm  "
             f"NEES mean {np.mean(nees):6.2f} median {np.median(nees):5.2f}  "
-            f"{1e3 * elapsed / max(scans, 1):6.3f} ms/scan"
+            f"{1e3 * elapsed / max(scans, 1):6.3f} ms CPU/scan"
         )
         lo, hi = chi2.ppf([0.025, 0.975], 2)
         for kind, values in sorted(nees_kind.items()):
