@@ -37,7 +37,7 @@ def test_ablation_report_renders_and_every_figure_loads(tmp_path: Path,
                                                          capsys: pytest.CaptureFixture[str]
                                                          ) -> None:
     out = tmp_path / "ablation"
-    code = main(["ablation", "--world", "corridor", "--seed", "3", "--duration", "40",
+    code = main(["ablation", "--world", "corridor", "--seed", "3", "--duration", "15",
                  "--out", str(out), "--no-progress"])
     assert code == 0
     assert "report:" in capsys.readouterr().out

@@ -125,6 +125,18 @@ def test_corridor_truth_and_the_walls_of_the_loop() -> None:
     assert x[ring == 1].max() - x[ring == 1].min() == 16.0  # a 2 m wide corridor
 
 
+def test_the_wall_follower_turns_left_at_the_first_corner() -> None:
+    scenario = replace(load_scenario("corridor"), noise=SimNoise.zero(), duration_s=50.0)
+    motion = simulate_motion(scenario, np.random.default_rng(0))
+    theta = np.unwrap(motion.theta)
+    assert theta[-1] - theta[0] == pytest.approx(0.5 * math.pi, abs=0.05)
+    assert motion.collisions == 0
+    # along the first leg parallel to the block at the wanted distance (1 m)
+    leg = (motion.x > -4.0) & (motion.x < 6.0)
+    np.testing.assert_allclose(motion.y[leg], -5.0, atol=0.05)
+
+
+@pytest.mark.slow
 def test_the_wall_follower_drives_two_loops_round_the_corridor() -> None:
     scenario = load_scenario("corridor")
     scenario = replace(scenario, noise=SimNoise.zero())
