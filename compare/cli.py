@@ -25,7 +25,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Final
 
-from twinslam.compare import __version__, cli_calibrate
+from twinslam.compare import __version__, cli_ablation, cli_calibrate
 from twinslam.compare.cli_bag import add_bag_options, bag_flags, given_flags
 from twinslam.frontend.errors import ConfigError, TwinslamError
 
@@ -38,6 +38,9 @@ log = logging.getLogger("twinslam")
 EXIT_ERROR = 2
 
 #: What ``twinslam demo`` runs: both back ends on one simulated world with lidar cylinders.
+#: ``twinslam.frontend.pipeline.SENSORS``, written out so that ``--help`` imports no numpy
+#: (tests/test_corners.py checks that the two agree)
+SENSOR_CHOICES: Final = ("fake", "lidar", "corners", "lidar+corners")
 DEMO_WORLD = "landmark_field"
 DEMO_SENSOR: Final = "lidar"
 DEMO_ASSOCIATION: Final = "mahalanobis"
@@ -77,7 +80,11 @@ def _parser() -> argparse.ArgumentParser:
         type=float,
         help="use the first this many seconds of the source (a world is simulated that long)",
     )
-    run.add_argument("--sensor", choices=("fake", "lidar"), help="landmark source")
+    run.add_argument(
+        "--sensor",
+        choices=SENSOR_CHOICES,
+        help="landmark source: fake sensor, lidar cylinders, lidar corners and door edges, or both",
+    )
     run.add_argument(
         "--association",
         choices=("known", "nearest", "mahalanobis", "jcbb"),
@@ -126,6 +133,7 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument("--out", type=Path, default=Path("results/demo"), help="result folder")
     demo.add_argument("--seed", type=_seed, default=0)
     _progress_option(demo)
+    cli_ablation.add_parser(sub, _seed, _progress_option)
     return parser
 
 
@@ -168,13 +176,13 @@ def _check_conflicts(a: argparse.Namespace) -> None:
     ] + given_flags(a)
     if bag_only and a.bag is None:
         raise ConfigError(f"{bag_only[0]} applies to --bag only")
-    if a.association == "known" and a.sensor == "lidar":
+    if a.association == "known" and a.sensor not in (None, "fake"):
         raise ConfigError(
-            "--association known needs landmark ids, which lidar cylinders do not carry "
+            f"--association known needs landmark ids, which --sensor {a.sensor} does not give "
             "(use --sensor fake or another policy)"
         )
-    if a.sensor == "lidar" and a.mrclam is not None:
-        raise ConfigError("--sensor lidar: an MR.CLAM dataset has no lidar scans")
+    if a.sensor not in (None, "fake") and a.mrclam is not None:
+        raise ConfigError(f"--sensor {a.sensor}: an MR.CLAM dataset has no lidar scans")
     if a.compass and a.mrclam is not None:
         raise ConfigError("--compass needs lidar scans, which an MR.CLAM dataset does not have")
     if a.export_bag is not None:
@@ -533,6 +541,7 @@ COMMANDS = {
     "bag-info": cmd_bag_info,
     "demo": cmd_demo,
     "calibrate": cli_calibrate.command,
+    "ablation": cli_ablation.command,
 }
 
 

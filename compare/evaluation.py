@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -28,13 +28,14 @@ from twinslam.compare.metrics import (
     association_scores,
     consistency,
     map_errors,
+    map_errors_by_kind,
     nis_series,
     trajectory_errors,
 )
 from twinslam.compare.parity import Parity, parity
 from twinslam.compare.runner import ESTIMATORS, EstimatorRun, RunResult
 from twinslam.frontend.errors import InputError
-from twinslam.frontend.types import Decision, TrajectoryPoint
+from twinslam.frontend.types import Decision, LandmarkKind, TrajectoryPoint
 
 #: How each estimator is named in figures, tables and notes.
 LABELS: Mapping[str, str] = {
@@ -60,6 +61,8 @@ class EstimatorEvaluation:
     online: TrajectoryErrors | None = None
     note: str | None = None
     association: AssociationScores | None = None
+    #: the map scored kind by kind, where the run's landmarks have kinds
+    map_by_kind: Mapping[LandmarkKind, MapErrors] = field(default_factory=dict)
 
     @property
     def error(self) -> str | None:
@@ -160,6 +163,11 @@ def _estimator_dict(e: EstimatorEvaluation, start_ns: int) -> dict[str, Any]:
             "missed": m.missed if m and m.true else None,
             "gate_m": m.gate_m if m else None,
         },
+        **(
+            {"landmarks_by_kind": {k.label: _map_dict(v) for k, v in e.map_by_kind.items()}}
+            if e.map_by_kind
+            else {}
+        ),
         "nees_mean": c.nees_mean if c else None,
         "nees_median": c.nees_median if c else None,
         "nees_inside_95": c.nees_inside if c else None,
@@ -194,6 +202,18 @@ def _estimator_dict(e: EstimatorEvaluation, start_ns: int) -> dict[str, Any]:
     }
 
 
+def _map_dict(m: MapErrors) -> dict[str, Any]:
+    return {
+        "estimated": m.estimated,
+        "true": m.true,
+        "matched": m.matched,
+        "rmse_m": m.rmse_m,
+        "duplicates": m.duplicates,
+        "spurious": m.spurious,
+        "missed": m.missed,
+    }
+
+
 def _parity_dict(p: Parity | None) -> dict[str, Any]:
     keys = (
         "final_position_diff_m",
@@ -219,7 +239,7 @@ def _fit_pairs(
     """Without robot ground truth the map is in the run's own frame: the pairs ``(estimated
     index, true index)`` its rigid fit uses, each mapped landmark with the true landmark that
     owns most of its observations (by the observations' true identities)."""
-    true = run.true_landmarks
+    true = run.scored_truth
     if run.truth or true is None or scores is None or er.final is None:
         return []
     true_index = {int(t): k for k, t in enumerate(true.ids)}
@@ -258,6 +278,8 @@ def evaluate(
         online = trajectory_errors(run.truth, online_points, max_time_diff_s=max_time_diff_s)
         landmarks = er.final.landmarks if er.final is not None else np.zeros((0, 2))
         scores = association_scores(er.associations)
+        kinds = er.final.landmark_kinds if er.final is not None else None
+        scored = run.scored_truth
         nis = nis_series(er.reports)
         decides = any(r.outcomes for r in er.reports)  # dead reckoning decides nothing
         decisions = (
@@ -269,9 +291,15 @@ def evaluate(
             trajectory=traj,
             map=map_errors(
                 landmarks,
-                run.true_landmarks,
+                run.scored_truth,
                 gate_m=landmark_gate_m,
+                kinds=kinds,
                 fit_pairs=_fit_pairs(run, er, scores),
+            ),
+            map_by_kind=(
+                map_errors_by_kind(landmarks, scored, gate_m=landmark_gate_m, kinds=kinds)
+                if scored is not None and scored.kinds is not None
+                else {}
             ),
             consistency=consistency(traj.nees if traj else None, nis),
             nis=nis,

@@ -475,5 +475,6 @@ def run(
         notes=tuple(notes),
         metadata=dict(recording.metadata),
         start_ns=recording.start_ns,
+        true_features=recording.true_features,
     )
 
