@@ -20,6 +20,7 @@ import logging
 import os
 import shutil
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -64,8 +65,19 @@ def check_output_folder(out: Path) -> None:
         raise InputError(f"{parent}: not writable")
 
 
-def write_result_folder(evaluation: Evaluation, out: Path, *, config_yaml: str) -> ResultFolder:
-    """Write the whole result folder for ``evaluation`` at ``out`` (module docstring)."""
+def write_result_folder(
+    evaluation: Evaluation,
+    out: Path,
+    *,
+    config_yaml: str,
+    figures: bool = True,
+    extra: Callable[[Evaluation, Path], None] | None = None,
+) -> ResultFolder:
+    """Write the whole result folder for ``evaluation`` at ``out`` (module docstring).
+
+    ``figures=False`` leaves out ``report.html`` and its figures (a study's runs); ``extra``
+    writes further files into the folder before it is moved into place.
+    """
     out = Path(out)
     check_output_folder(out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -74,8 +86,11 @@ def write_result_folder(evaluation: Evaluation, out: Path, *, config_yaml: str) 
         os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes it 0700; a result folder follows the umask
         (tmp / "config.yaml").write_text(config_yaml, encoding="utf-8")
         trajectories = _write_trajectories(evaluation, tmp / "trajectories")
-        figures = write_figures(evaluation, tmp)
-        write_html(evaluation, tmp, figures, config_text=config_yaml)
+        if figures:
+            names = write_figures(evaluation, tmp)
+            write_html(evaluation, tmp, names, config_text=config_yaml)
+        if extra is not None:
+            extra(evaluation, tmp)
         text = json.dumps(evaluation.metrics(), indent=2, allow_nan=False)
         (tmp / RESULT_MARKER).write_text(text + "\n", encoding="utf-8")
         _replace(tmp, out)
@@ -150,8 +165,11 @@ def execute(
     *,
     recording: Recording | None = None,
     progress: bool | None = None,
+    figures: bool = True,
+    extra: Callable[[Evaluation, Path], None] | None = None,
 ) -> tuple[ResultFolder, Evaluation]:
-    """The whole ``twinslam run``: source -> one pass -> evaluation -> result folder."""
+    """The whole ``twinslam run``: source -> one pass -> evaluation -> result folder
+    (``figures`` and ``extra`` as :func:`write_result_folder`)."""
     from twinslam.compare.config import config_to_yaml
 
     out = Path(out)
@@ -169,7 +187,9 @@ def execute(
         landmark_gate_m=config.metrics.landmark_gate_m,
         labels=run_labels(config),
     )
-    folder = write_result_folder(evaluation, out, config_yaml=config_to_yaml(config))
+    folder = write_result_folder(
+        evaluation, out, config_yaml=config_to_yaml(config), figures=figures, extra=extra
+    )
     return folder, evaluation
 
 
