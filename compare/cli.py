@@ -6,6 +6,7 @@ Commands::
     twinslam simulate --world NAME [--seed N] [--out run.mcap] [--storage mcap|sqlite3]
     twinslam bag-info PATH
     twinslam demo [--out DIR]
+    twinslam study STUDY.yaml [--scheduler ADDRESS] [--workers N] [--out DIR] [--resume]
     twinslam --version
 
 Heavy libraries are imported inside the commands, so ``--help`` stays fast.  Every error the
@@ -24,7 +25,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Final
 
-from twinslam.compare import __version__
+from twinslam.compare import __version__, cli_study
 from twinslam.frontend.errors import ConfigError, InputError, TwinslamError
 
 if TYPE_CHECKING:
@@ -120,6 +121,7 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument("--out", type=Path, default=Path("results/demo"), help="result folder")
     demo.add_argument("--seed", type=_seed, default=0)
     _progress_option(demo)
+    cli_study.add_parser(sub)
     return parser
 
 
@@ -501,6 +503,7 @@ def cmd_bag_info(a: argparse.Namespace) -> int:
 
 
 COMMANDS = {"run": cmd_run, "simulate": cmd_simulate, "bag-info": cmd_bag_info, "demo": cmd_demo}
+COMMANDS["study"] = cli_study.command
 
 
 class _Terminated(BaseException):

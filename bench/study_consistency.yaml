@@ -1,0 +1,13 @@
+# Consistency of the EKF and the graph over 200 simulated runs on each world: lidar cylinders,
+# Mahalanobis association, the simulator's default noise (Bar-Shalom, Li & Kirubarajan 2001,
+# sec. 5.4: the average NEES of N runs against the band of chi2(3N)/N).
+#   twinslam study bench/study_consistency.yaml --out results/study_consistency
+name: study_consistency
+base:
+  sensor: lidar
+  association: {policy: mahalanobis}
+  backends: [odometry, ekf, graph]
+  batch: false
+seeds: {start: 0, stop: 200}
+grid:
+  source.world: [basic, landmark_field]
