@@ -24,8 +24,9 @@ is the dotted path of a run option (``source.world``, ``source.robot``, ``sensor
 recording).  The runs are the seeds times the grid's combinations times the list's variants.
 
 Each run's id is readable and stable: the seed and the axis values, then eight hex digits of
-the hash of the run's whole option mapping, so that a changed base configuration gives new ids
-and a resumed study never mixes runs of two configurations.
+the hash of the run's whole option mapping (neither depends on the order of the axes in the
+file), so that a changed base configuration gives new ids and a resumed study never mixes runs
+of two configurations.
 """
 
 from __future__ import annotations
@@ -125,7 +126,10 @@ def study_from_mapping(
                 if spec.id in seen:
                     raise StudyError(f"{where}: run {spec.id} appears twice (repeated axis values)")
                 seen.add(spec.id)
-                spec.config()  # every run's configuration is valid before any work
+                try:  # every run's configuration is valid before any work
+                    config_from_mapping(options)
+                except ConfigError as exc:
+                    raise StudyError(f"{where}: run {spec.id}: {exc}") from None
                 runs.append(spec)
     return Study(name, tuple(runs), tuple(axes), figures, text or json.dumps(to_dict(data)))
 
@@ -270,7 +274,7 @@ def _slug(value: Any) -> str:
 def _run_id(values: Mapping[str, Any], options: Mapping[str, Any]) -> str:
     digest = hashlib.sha1(json.dumps(options, sort_keys=True, default=str).encode()).hexdigest()
     parts = [f"s{values['seed']:04d}"]
-    parts += [f"{k.split('.')[-1]}-{_slug(v)}" for k, v in values.items() if k != "seed"]
+    parts += [f"{k.split('.')[-1]}-{_slug(v)}" for k, v in sorted(values.items()) if k != "seed"]
     return "_".join([*parts, digest[:8]])
 
 
