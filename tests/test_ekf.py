@@ -10,6 +10,7 @@ import dataclasses
 import math
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,6 +18,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.stats import chi2
 
+from twinslam.compare.study import run_study, study_from_mapping
+from twinslam.compare.study.table import read_table
 from twinslam.ekf import _blas, models
 from twinslam.ekf.covariance import StateGaussian, check_pose_covariance
 from twinslam.ekf.dense import dense_add_landmark, dense_predict, dense_update
@@ -1274,9 +1277,30 @@ def test_a_landmark_created_after_a_match_says_nothing_about_the_global_heading(
 
 
 @pytest.mark.slow
-def test_simulated_pose_nees_over_40_long_landmark_field_runs() -> None:
-    mean, lo, hi = _sim_nees_interval("landmark_field", range(40), 120.0)
-    assert lo <= mean <= hi, (mean, lo, hi)
+def test_simulated_pose_nees_over_40_long_landmark_field_runs(tmp_path: Path) -> None:
+    """The average final pose NEES of 40 runs of 120 s in the landmark field (fake sensor, known
+    ids, start known exactly) inside the 95 % band of chi2(3N)/N: a study on a 2-worker
+    LocalCluster."""
+    study = study_from_mapping(
+        {
+            "base": {
+                "source": {"world": "landmark_field", "duration_s": 120.0},
+                "sensor": "fake",
+                "association": {"policy": "known"},
+                "backends": ["ekf"],
+                "batch": False,
+                "initial_std": [1e-6, 1e-6, 1e-6],
+            },
+            "seeds": 40,
+        }
+    )
+    result = run_study(study, tmp_path / "nees", workers=2, progress=False, report=False)
+    assert (result.finished, result.failed) == (40, 0)
+    nees = [float(r["final_nees"]) for r in read_table(result.table) if r["estimator"] == "ekf"]
+    n = len(nees)
+    assert n == 40
+    lo, hi = chi2.ppf([0.025, 0.975], 3 * n) / n
+    assert lo <= float(np.mean(nees)) <= hi, (float(np.mean(nees)), lo, hi)
 
 
 @pytest.mark.parametrize("policy", ["nearest", "mahalanobis", "jcbb"])

@@ -5,13 +5,16 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import gtsam
 import numpy as np
 import pytest
 
+from twinslam.compare.study import run_study, study_from_mapping
+from twinslam.compare.study.table import read_table
 from twinslam.ekf.slam import EkfConfig, EkfSlam
 from twinslam.frontend.association import (
     KnownPolicy,
@@ -27,7 +30,6 @@ from twinslam.frontend.types import (
     Observations,
     OdometryStep,
     Recording,
-    TrajectoryPoint,
     WheelSample,
 )
 from twinslam.graph.noise import from_gtsam, joint_frame_matrix, to_gtsam
@@ -226,31 +228,34 @@ def test_low_noise_run_ekf_and_isam2_agree() -> None:
 # ------------------------------------------------------------------------------------------
 
 
-def trajectory_rmse(recording: Recording, trajectory: Sequence[TrajectoryPoint]) -> float:
-    """Position RMSE against the ground truth sample nearest in time to each estimate."""
-    truth = recording.truth()
-    stamps = np.array([t.stamp_ns for t in truth])
-    xy = np.array([[t.pose.x, t.pose.y] for t in truth])
-    est = np.array([[p.pose.x, p.pose.y] for p in trajectory])
-    idx = np.clip(np.searchsorted(stamps, [p.stamp_ns for p in trajectory]), 0, len(stamps) - 1)
-    return math.sqrt(float(np.mean(np.sum((est - xy[idx]) ** 2, axis=1))))
+def accuracy(world: str, seeds: tuple[int, ...], out: Path) -> dict[str, tuple[float, float]]:
+    """Mean over ``seeds`` of (final position error, APE RMSE) of ekf, graph (iSAM2) and graph
+    batch: a study on a 2-worker LocalCluster (fake sensor, known ids, start known to 1 mm)."""
+    study = study_from_mapping(
+        {
+            "base": {
+                "source": {"world": world},
+                "sensor": "fake",
+                "association": {"policy": "known"},
+                "backends": ["ekf", "graph"],
+                "batch": True,
+                "initial_std": [1e-3, 1e-3, 1e-3],
+            },
+            "seeds": list(seeds),
+        }
+    )
+    result = run_study(study, out, workers=2, progress=False, report=False)
+    assert (result.finished, result.failed) == (len(seeds), 0)
+    rows = read_table(result.table)
 
+    def mean(name: str, column: str) -> float:
+        values = [float(r[column]) for r in rows if r["estimator"] == name]
+        assert len(values) == len(seeds)
+        return float(np.mean(values))
 
-def accuracy(world: str, seed: int) -> dict[str, tuple[float, float]]:
-    """(final position error, trajectory RMSE) of ekf, graph (iSAM2) and graph batch."""
-    recording = simulate(world, seed=seed)
-    ekf, graph = make_backends(recording, np.diag([1e-6, 1e-6, 1e-6]))
-    run(recording, (ekf, graph))
-    end = recording.truth()[-1].pose
-    batch = graph.batch()
-    pick: dict[str, tuple[Pose2, Callable[[], list[TrajectoryPoint]]]] = {
-        "ekf": (ekf.estimate().pose, ekf.trajectory),
-        "graph": (graph.estimate().pose, graph.trajectory),
-        "graph_batch": (batch.estimate.pose, lambda: list(batch.trajectory)),
-    }
     return {
-        name: (pose.distance_to(end), trajectory_rmse(recording, traj()))
-        for name, (pose, traj) in pick.items()
+        name: (mean(name, "final_position_error_m"), mean(name, "ate_rmse_m"))
+        for name in ("ekf", "graph", "graph_batch")
     }
 
 
@@ -258,13 +263,11 @@ def accuracy(world: str, seed: int) -> dict[str, tuple[float, float]]:
     ("world", "seeds"),
     [("basic", (1,)), pytest.param("landmark_field", (1, 2, 3), marks=pytest.mark.slow)],
 )
-def test_default_noise_graph_no_worse_than_ekf(world: str, seeds: tuple[int, ...]) -> None:
+def test_default_noise_graph_no_worse_than_ekf(
+    world: str, seeds: tuple[int, ...], tmp_path: Path
+) -> None:
     """Mean over ``seeds`` of the final position error and the trajectory RMSE."""
-    results = [accuracy(world, seed) for seed in seeds]
-
-    def mean(name: str, i: int) -> float:
-        return float(np.mean([r[name][i] for r in results]))
-
+    means = accuracy(world, seeds, tmp_path / "study")
     for name in ("graph", "graph_batch"):
-        assert mean(name, 0) <= 1.25 * mean("ekf", 0) + 2e-3, results
-        assert mean(name, 1) <= 1.1 * mean("ekf", 1) + 1e-3, results
+        assert means[name][0] <= 1.25 * means["ekf"][0] + 2e-3, means
+        assert means[name][1] <= 1.1 * means["ekf"][1] + 1e-3, means

@@ -61,8 +61,8 @@ def collect(study: Study, study_dir: Path) -> StudyData:
                 drift[name].append((s.distance_m, s.position_error_m))
             if len(s.nis):
                 nis[name].append((s.nis_stamps_s, s.nis))
-    ate = {
-        (r["run"], r["estimator"]): r.get("ate_rmse_m")
+    ate: dict[tuple[str, str], float] = {
+        (r["run"], r["estimator"]): float(r["ate_rmse_m"])
         for r in rows
         if r.get("estimator") and r.get("ate_rmse_m") is not None
     }
@@ -72,7 +72,7 @@ def collect(study: Study, study_dir: Path) -> StudyData:
     for a, b in PAIRS:
         if a in present and b in present:
             both = [i for i in run_ids if (i, a) in ate and (i, b) in ate]
-            first, second = [float(ate[(i, a)]) for i in both], [float(ate[(i, b)]) for i in both]
+            first, second = [ate[(i, a)] for i in both], [ate[(i, b)] for i in both]
             paired[f"{a}-{b}"] = paired_difference(first, second)
             differences[f"{a}-{b}"] = [x - y for x, y in zip(first, second, strict=True)]
     return StudyData(

@@ -33,7 +33,7 @@ class EstimatorSeries:
     nis: FloatArray
 
 
-def write_series(evaluation: Evaluation, folder: Path) -> Path:
+def write_series(evaluation: Evaluation, folder: Path) -> None:
     """Write ``series.npz`` of ``evaluation`` into ``folder`` (the ``extra`` of a result)."""
     arrays: dict[str, FloatArray] = {}
     for name, e in evaluation.estimators.items():
@@ -49,7 +49,6 @@ def write_series(evaluation: Evaluation, folder: Path) -> Path:
     path = folder / SERIES_FILE
     with path.open("wb") as f:
         np.savez_compressed(f, **arrays)  # type: ignore[arg-type]
-    return path
 
 
 def read_series(folder: Path) -> dict[str, EstimatorSeries]:

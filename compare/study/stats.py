@@ -58,12 +58,12 @@ class AveragedChi2:
 
     @property
     def _valid(self) -> FloatArray:
-        out: FloatArray = (self.count > 0) & np.isfinite(self.mean)
+        out: FloatArray = ((self.count > 0) & np.isfinite(self.mean)).astype(np.float64)
         return out
 
     def share(self, where: Literal["inside", "above", "below"]) -> float | None:
         """Share of the grid times (with data) at which the average is inside/above/below."""
-        v = self._valid
+        v = self._valid > 0
         if not np.any(v):
             return None
         m, lo, hi = self.mean[v], self.lo[v], self.hi[v]
@@ -101,7 +101,8 @@ def time_grid(stamps: Sequence[FloatArray]) -> FloatArray:
     t0 = min(float(s[0]) for s in runs)
     t1 = max(float(s[-1]) for s in runs)
     step = max(step, (t1 - t0) / (MAX_POINTS - 1), 1e-9)
-    out: FloatArray = t0 + step * np.arange(int(np.floor((t1 - t0) / step + 1e-9)) + 1)
+    count = int(np.floor((t1 - t0) / step + 1e-9)) + 1
+    out: FloatArray = t0 + step * np.arange(count, dtype=np.float64)
     return out
 
 
@@ -171,7 +172,11 @@ class Band:
 def drift_band(runs: Sequence[tuple[FloatArray, FloatArray]], points: int = 100) -> Band:
     """Position error against distance travelled, ``(distance_m, error_m)`` per run, on one
     distance grid (each run interpolated up to its own distance, not beyond)."""
-    runs = [(np.asarray(d), np.asarray(e)) for d, e in runs if len(d) > 1]
+    runs = [
+        (np.asarray(d, dtype=np.float64), np.asarray(e, dtype=np.float64))
+        for d, e in runs
+        if len(d) > 1
+    ]
     if not runs:
         z = np.zeros(0)
         return Band(z, z, z, z, z)
