@@ -77,6 +77,17 @@ def _chi2_panel(ax: Any, averages: Mapping[str, AveragedChi2], ylabel: str, titl
         ax.plot(a.times_s, a.hi, color=c, lw=0.6, ls="--")
         ax.plot(a.times_s, a.lo, color=c, lw=0.6, ls="--")
     ax.set_yscale("log")
+    # the limits follow the bands and the bulk of the averages, not the start: a start pose
+    # known exactly has an error near zero there, which would stretch a log axis over decades
+    lows = [a.lo[np.isfinite(a.lo)] for a in averages.values()]
+    highs = [a.hi[np.isfinite(a.hi)] for a in averages.values()]
+    means = [a.mean[np.isfinite(a.mean) & (a.mean > 0)] for a in averages.values()]
+    bands = np.concatenate([*lows, *highs])
+    values = np.concatenate(means) if means else np.zeros(0)
+    if len(bands) and len(values):
+        bottom = min(float(bands.min()) / 2.0, float(np.percentile(values, 2)))
+        top = max(float(bands.max()) * 2.0, float(np.percentile(values, 98)))
+        ax.set_ylim(bottom, top)
     _finish(ax, "time [s]", ylabel, title)
 
 
