@@ -2,7 +2,8 @@
 
 Parses the options and calls :func:`twinslam.compare.study.run_study`.  Exit codes: 0 every run
 finished, 1 some runs failed (each recorded in ``DIR/failed/``; the others finished), 2 a bad
-study file or option, 130 interrupted (finished runs are kept: ``--resume`` continues).
+study file or option, 130 interrupted (Ctrl-C) and 143 terminated (SIGTERM): the finished runs
+are kept and ``--resume`` continues.
 """
 
 from __future__ import annotations
@@ -10,11 +11,21 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+import signal
 import sys
+import threading
 from pathlib import Path
 from typing import Any
 
 EXIT_FAILED_RUNS = 1
+
+
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM during a study: stops it like Ctrl-C (finished runs kept), exit code 143."""
+
+
+def _on_sigterm(signum: int, frame: object) -> None:
+    raise _Terminated
 
 
 def _workers(text: str) -> int:
@@ -64,6 +75,8 @@ def command(a: argparse.Namespace) -> int:
         logging.getLogger("distributed").setLevel(logging.WARNING)
     study = load_study(a.study)
     out = a.out if a.out is not None else Path("results") / study.name
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _on_sigterm) if main_thread else None
     try:
         result = run_study(
             study,
@@ -73,13 +86,16 @@ def command(a: argparse.Namespace) -> int:
             resume=a.resume,
             progress=a.progress,
         )
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
+        stopped = "terminated" if isinstance(exc, _Terminated) else "interrupted"
         print(
-            f"twinslam: interrupted: finished runs are kept in {out}; "
-            "--resume continues the study",
+            f"twinslam: {stopped}: finished runs are kept in {out}; --resume continues the study",
             file=sys.stderr,
         )
-        return 130
+        return 143 if isinstance(exc, _Terminated) else 130
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous)
     print(
         f"study {study.name}: {result.total} runs, {result.skipped} finished before, "
         f"{result.finished} finished now, {result.failed} failed ({result.wall_s:.1f} s)"
