@@ -156,6 +156,17 @@ def test_grid_list_and_seeds_expand_into_runs_with_stable_ids(tmp_path: Path) ->
     assert {r.id for r in load_study(path).runs} == {r.id for r in study.runs}  # keys sorted
 
 
+def test_mrclam_robots_are_an_axis_like_any_other() -> None:
+    study = study_from_mapping(
+        {
+            "base": {"source": {"mrclam": "/data/MRCLAM_Dataset6", "robot": 1}},
+            "grid": {"source.robot": [1, 2, 3, 4, 5]},
+        }
+    )
+    assert [r.config().source.robot for r in study.runs] == [1, 2, 3, 4, 5]
+    assert [r.id.split("_")[1] for r in study.runs] == [f"robot-{n}" for n in range(1, 6)]
+
+
 @pytest.mark.parametrize(
     ("fields", "message"),
     [
