@@ -101,9 +101,14 @@ def connect(scheduler: str | None = None, workers: int | None = None) -> Iterato
     n = workers if workers is not None else (os.cpu_count() or 1)
     if n < 1:
         raise StudyError(f"--workers must be at least 1, got {n}")
-    cluster = LocalCluster(
-        n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0"
-    )
+    import dask
+
+    # the workers' statistical profiler samples the running task's stack every 10 ms, which
+    # costs a run of pure-Python filtering time for a dashboard nobody looks at here
+    with dask.config.set({"distributed.worker.profile.enabled": False}):
+        cluster = LocalCluster(
+            n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0"
+        )
     try:
         client = Client(cluster)
         try:
