@@ -7,6 +7,7 @@ Commands::
     twinslam bag-info PATH
     twinslam calibrate --bag PATH --out robot.yaml [--wheel-units rev/s]
     twinslam demo [--out DIR]
+    twinslam study STUDY.yaml [--scheduler ADDRESS] [--workers N] [--out DIR] [--resume]
     twinslam --version
 
 Heavy libraries are imported inside the commands, so ``--help`` stays fast.  Every error the
@@ -25,7 +26,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Final
 
-from twinslam.compare import __version__, cli_ablation, cli_calibrate
+from twinslam.compare import __version__, cli_ablation, cli_calibrate, cli_study
 from twinslam.compare.cli_bag import add_bag_options, bag_flags, given_flags
 from twinslam.frontend.errors import ConfigError, TwinslamError
 
@@ -134,6 +135,7 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument("--seed", type=_seed, default=0)
     _progress_option(demo)
     cli_ablation.add_parser(sub, _seed, _progress_option)
+    cli_study.add_parser(sub)
     return parser
 
 
@@ -542,6 +544,7 @@ COMMANDS = {
     "demo": cmd_demo,
     "calibrate": cli_calibrate.command,
     "ablation": cli_ablation.command,
+    "study": cli_study.command,
 }
 
 
