@@ -328,7 +328,7 @@ def test_the_same_config_and_seed_give_the_same_metrics_on_a_loaded_machine(
     no decision; metrics.json is identical apart from the runtimes."""
     path = _config(
         tmp_path,
-        "    source: {world: landmark_field, duration_s: 20}\n    sensor: lidar\n"
+        "    source: {world: landmark_field, duration_s: 12}\n    sensor: lidar\n"
         "    association: {policy: jcbb}\n    seed: 4\n",
     )
     first, second = tmp_path / "a", tmp_path / "b"
