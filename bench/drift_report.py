@@ -1,0 +1,191 @@
+"""How the EKF and the graph handle drift on the shipped drift worlds, per seed.
+
+Usage::
+
+    python bench/drift_report.py [--worlds sparse_hall figure_eight] [--seeds 2 3 4 5 6]
+                                 [--lidar] [--jobs 2] [--set ekf.jacobians=current ...]
+
+For every world and seed, one pass of the comparison layer (``compare.runner.run_config``, as
+``twinslam run --world W --seed S --sensor fake --association known --no-batch`` runs it, with
+the default EKF and graph) and, with ``--lidar``, a second pass with the lidar and ``jcbb``.
+Printed per pass: EKF and graph ATE RMSE (the graph's iSAM2 trajectory, revised as it goes,
+and its online ATE: each pose as it was estimated at its time, the figure comparable with a
+filter's), EKF and graph pose NEES mean and median (3 dof), innovations each back end rejected
+(the known-association gate, ``association.known_gate_d2``), EKF observations relinearised by
+the iterated update of close landmarks (``ekf.close_iterations``), and, for lidar + jcbb, the
+landmarks mapped, duplicates and spurious ones (``compare.metrics.map_errors``).
+
+Targets (issue "drift and loop closure", known association): EKF NEES median inside the 95 %
+band of chi-square(3) and mean <= 10; EKF ATE <= 2x the graph's.  Each is judged per pass and
+printed as pass/fail, against the graph's ATE both as revised and as online.
+
+Parameters of the defaults were chosen on seeds 0 and 1; judge on seeds 2-6 (the default).
+``--set`` changes one option of every run (a dotted path of the run configuration, a YAML
+value), to compare variants.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from typing import Any
+
+import yaml
+
+from twinslam.compare.config import config_from_mapping
+from twinslam.compare.evaluation import evaluate
+from twinslam.compare.metrics import chi2_band
+from twinslam.compare.runner import run_config
+
+WORLDS = ("sparse_hall", "figure_eight")
+MEAN_NEES_MAX = 10.0
+ATE_RATIO_MAX = 2.0
+
+
+@dataclass(frozen=True)
+class Row:
+    world: str
+    seed: int
+    sensor: str
+    values: dict[str, Any]
+
+
+def _options(sets: list[str]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for item in sets:
+        path, _, value = item.partition("=")
+        node = out
+        keys = path.split(".")
+        for key in keys[:-1]:
+            node = node.setdefault(key, {})
+        node[keys[-1]] = yaml.safe_load(value)
+    return out
+
+
+def _merge(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
+    out = dict(a)
+    for k, v in b.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def one(world: str, seed: int, sensor: str, sets: list[str]) -> Row:
+    """One pass and its figures."""
+    policy = "known" if sensor == "fake" else "jcbb"
+    values = _merge(
+        {
+            "source": {"world": world},
+            "sensor": sensor,
+            "association": {"policy": policy},
+            "seed": seed,
+            "backends": ["ekf", "graph"],
+            "batch": False,
+        },
+        _options(sets),
+    )
+    config = config_from_mapping(values)
+    result = run_config(config, progress=False)
+    ev = evaluate(result)
+    out: dict[str, Any] = {}
+    for name in ("ekf", "graph"):
+        e = ev.estimators[name]
+        if e.error is not None or e.trajectory is None or e.consistency is None:
+            out[name] = {"error": e.error or "no trajectory"}
+            continue
+        er = e.run
+        diag = dict(er.diagnostics) if er is not None else {}
+        out[name] = {
+            "ate": e.trajectory.ate_rmse_m,
+            "online_ate": e.online.ate_rmse_m if e.online is not None else None,
+            "nees_mean": e.consistency.nees_mean,
+            "nees_median": e.consistency.nees_median,
+            "rejected": e.decisions.get("rejected", 0),
+            "close_iterated": int(diag.get("close_iterated", 0)),
+            "landmarks": e.map.estimated if e.map else None,
+            "duplicates": e.map.duplicates if e.map else None,
+            "spurious": e.map.spurious if e.map else None,
+        }
+    return Row(world, seed, sensor, out)
+
+
+def _fmt(value: Any, spec: str = ".3f") -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        return format(value, spec)
+    return str(value)
+
+
+def judge(row: Row) -> dict[str, bool] | None:
+    """The targets of a known-association pass (``None`` when a back end failed)."""
+    ekf, graph = row.values["ekf"], row.values["graph"]
+    if "error" in ekf or "error" in graph:
+        return None
+    lo, hi = chi2_band(3)
+    return {
+        "median": lo <= ekf["nees_median"] <= hi,
+        "mean": ekf["nees_mean"] <= MEAN_NEES_MAX,
+        "ate": ekf["ate"] <= ATE_RATIO_MAX * graph["ate"],
+        "ate_online": ekf["ate"] <= ATE_RATIO_MAX * graph["online_ate"],
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--worlds", nargs="+", default=list(WORLDS))
+    parser.add_argument("--seeds", nargs="+", type=int, default=[2, 3, 4, 5, 6])
+    parser.add_argument("--lidar", action="store_true", help="also lidar + jcbb passes")
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--set", dest="sets", action="append", default=[],
+                        help="PATH=VALUE, an option of every run (e.g. ekf.jacobians=current)")
+    args = parser.parse_args(argv)
+    sensors = ["fake", "lidar"] if args.lidar else ["fake"]
+    jobs = [(w, s, sensor) for sensor in sensors for w in args.worlds for s in args.seeds]
+    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+        rows = list(pool.map(one, *zip(*jobs, strict=True), [args.sets] * len(jobs)))
+    lo, hi = chi2_band(3)
+    print(f"targets (fake sensor, known association): EKF NEES median in [{lo:.2f}, {hi:.2f}], "
+          f"mean <= {MEAN_NEES_MAX:g}; EKF ATE <= {ATE_RATIO_MAX:g}x graph ATE "
+          f"(revised / online)")
+    if args.sets:
+        print("options:", " ".join(args.sets))
+    header = (f"{'world':<14}{'seed':>5} {'sensor':<6}"
+              f"{'ekf ATE':>9}{'graph ATE':>10}{'g online':>9}"
+              f"{'ekf NEES mean/med':>19}{'graph NEES mean/med':>21}"
+              f"{'rej e/g':>9}{'iter':>6}{'lm e/g':>8}{'dup e/g':>8}{'spur e/g':>9}  targets")
+    print(header)
+    passed: dict[str, int] = {}
+    judged = 0
+    for row in rows:
+        e, g = row.values["ekf"], row.values["graph"]
+        if "error" in e or "error" in g:
+            print(f"{row.world:<14}{row.seed:>5} {row.sensor:<6} failed: "
+                  f"{e.get('error') or g.get('error')}")
+            continue
+        verdict = ""
+        if row.sensor == "fake":
+            marks = judge(row)
+            assert marks is not None
+            judged += 1
+            for k, v in marks.items():
+                passed[k] = passed.get(k, 0) + int(v)
+            verdict = " ".join(f"{k}:{'pass' if v else 'FAIL'}" for k, v in marks.items())
+        print(
+            f"{row.world:<14}{row.seed:>5} {row.sensor:<6}"
+            f"{_fmt(e['ate']):>9}{_fmt(g['ate']):>10}{_fmt(g['online_ate']):>9}"
+            f"{_fmt(e['nees_mean'], '.2f'):>10}/{_fmt(e['nees_median'], '.2f'):<8}"
+            f"{_fmt(g['nees_mean'], '.2f'):>12}/{_fmt(g['nees_median'], '.2f'):<8}"
+            f"{e['rejected']:>5}/{g['rejected']:<3}{e['close_iterated']:>6}"
+            f"{e['landmarks']:>4}/{g['landmarks']:<3}{e['duplicates']:>4}/{g['duplicates']:<3}"
+            f"{e['spurious']:>5}/{g['spurious']:<3}  {verdict}"
+        )
+    if judged:
+        print("passes of the targets over", judged, "known-association runs:",
+              ", ".join(f"{k} {v}/{judged}" for k, v in passed.items()))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
