@@ -14,7 +14,10 @@ Per control (= encoder) period ``k`` of ``T_e`` seconds, with physics step ``dt`
    forward kinematics on the floor increments (:func:`integrate_twist`);
 4. a pose whose disc overlaps a cylinder or a wall is pushed out keeping its heading (the
    wheels keep turning and the encoders keep counting, as on a robot pushing against a wall);
-5. at the end of the period the encoders report the cumulative wheel angles, floored to whole
+5. the unmodelled events of the scenario (:mod:`twinslam.sim.events`): on a slip patch the
+   floor increments are scaled by the patch's factors (the encoders still count ``dphi``); a
+   displacement moves the pose at its time; both, and every collision, are logged;
+6. at the end of the period the encoders report the cumulative wheel angles, floored to whole
    ticks when quantisation is on.
 
 Because the wheel rates are held over each encoder period, the floor increments of the
@@ -33,6 +36,7 @@ from twinslam.frontend.diffdrive import motor_command, motor_rate
 from twinslam.frontend.se2 import integrate_twist
 from twinslam.frontend.types import FloatArray
 from twinslam.sim.commands import make_source
+from twinslam.sim.events import EventLog, SimEvent
 from twinslam.sim.scenario import Scenario
 from twinslam.sim.world import WorldGeometry
 
@@ -44,7 +48,8 @@ class Motion:
     ``x``, ``y`` [m] and ``theta`` [rad, unwrapped, continuous] of ``T_map_base``; cumulative
     encoder readings ``left_rad``, ``right_rad`` at every encoder step (``encoder_stride``
     physics steps apart, the first at time 0); ``collisions``: number of physics steps on which
-    the robot was pushed out of an obstacle.
+    the robot was pushed out of an obstacle; ``events``: the unmodelled events in time order
+    (slip on a patch, bumps, kidnaps, collisions; :class:`~twinslam.sim.events.SimEvent`).
     """
 
     step_ns: int
@@ -55,6 +60,7 @@ class Motion:
     left_rad: FloatArray
     right_rad: FloatArray
     collisions: int
+    events: tuple[SimEvent, ...] = ()
 
     def pose_at(self, t_ns: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Poses at arbitrary times by linear interpolation between physics steps."""
@@ -99,6 +105,7 @@ def simulate_motion(scenario: Scenario, rng: np.random.Generator) -> Motion:
     cum_l = cum_r = 0.0
     enc_l[0] = enc_r[0] = 0.0
     collisions = 0
+    log = EventLog(scenario.events, step_ns)
     i = 0
     for k in range(periods):
         twist = source.twist(k * stride * dt, x, y, th)
@@ -115,13 +122,20 @@ def simulate_motion(scenario: Scenario, rng: np.random.Generator) -> Motion:
             wr += rate_noise[k, 1]
         dl, dr = wl * dt, wr * dt  # encoder-seen increments per physics step
         gl, gr = dl * (1.0 + slip[k, 0]), dr * (1.0 + slip[k, 1])  # floor increments
+        fl, fr = log.floor_factors(x, y)
+        log.state(i, "slip", (fl, fr) != (1.0, 1.0))
+        gl, gr = gl * fl, gr * fr
         inc = integrate_twist(drive.twist_from_wheels(gl, gr))
         ix, iy, ith = inc.x, inc.y, r_w * (gr - gl) / track
         for _ in range(stride):
             c, s = math.cos(th), math.sin(th)
             nx, ny = x + c * ix - s * iy, y + s * ix + c * iy
             th += ith
+            for dx, dy, dth, kind in log.displacements_at(i):
+                nx, ny, th = nx + dx, ny + dy, th + dth
+                log.instant(i, kind, dx, dy, dth)
             nx, ny, hit = geometry.resolve(nx, ny, radius)
+            log.state(i, "collision", hit)
             if hit:
                 collisions += 1
                 if not geometry.is_free(nx, ny, radius):
@@ -136,4 +150,4 @@ def simulate_motion(scenario: Scenario, rng: np.random.Generator) -> Motion:
         tick = 2.0 * math.pi / robot.ticks_per_rev
         enc_l = np.floor(enc_l / tick) * tick
         enc_r = np.floor(enc_r / tick) * tick
-    return Motion(step_ns, xs, ys, ths, stride, enc_l, enc_r, collisions)
+    return Motion(step_ns, xs, ys, ths, stride, enc_l, enc_r, collisions, log.close(i))

@@ -26,6 +26,7 @@ from twinslam.frontend.types import (
     TruthSample,
     WheelSample,
 )
+from twinslam.sim.events import events_to_metadata
 from twinslam.sim.robot import Motion, simulate_motion
 from twinslam.sim.scenario import Scenario, SimNoise, load_scenario
 from twinslam.sim.sensors import simulate_landmarks, simulate_scans
@@ -56,7 +57,8 @@ def simulate(
     (``base_scan`` frame) and :class:`LandmarkSample` (fake sensor, true ids); its metadata has
     ``world``, ``seed``, ``sim`` (the effective scenario as a dict), ``wheel_noise`` (the
     :class:`WheelNoise` matching the simulated slip), ``landmark_noise`` (the fake sensor's
-    :class:`RangeBearingNoise`, ``None`` when it is exact) and ``lidar_range_std_m``.
+    :class:`RangeBearingNoise`, ``None`` when it is exact), ``lidar_range_std_m`` and ``events``
+    (the unmodelled events, :func:`twinslam.sim.events.events_to_metadata`).
     """
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     if noise is not None:
@@ -87,6 +89,7 @@ def simulate(
         "wheel_noise": to_dict(sc.noise.slip),
         "landmark_noise": None if sc.noise.landmark is None else to_dict(sc.noise.landmark),
         "lidar_range_std_m": sc.noise.lidar_range_std_m,
+        "events": events_to_metadata(motion.events),
     }
     return Recording(
         name=sc.name,

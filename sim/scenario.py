@@ -41,6 +41,7 @@ from twinslam.frontend.errors import ConfigError
 from twinslam.frontend.noise import RangeBearingNoise, WheelNoise
 from twinslam.frontend.se2 import Pose2
 from twinslam.frontend.types import FloatArray, IntArray, RobotDescription
+from twinslam.sim.events import EventsConfig
 
 #: The node name written into scenario files (any single node name is accepted on reading).
 NODE = "twinslam_sim"
@@ -451,7 +452,8 @@ class Rates:
 @dataclass(frozen=True, slots=True)
 class Scenario:
     """One simulated run's complete, effective configuration (``start`` is ``T_map_base`` at
-    time 0; the run lasts ``duration_s``)."""
+    time 0; the run lasts ``duration_s``; ``events`` are its unmodelled events,
+    :mod:`twinslam.sim.events`)."""
 
     name: str = "scenario"
     world: World = field(default_factory=World)
@@ -464,6 +466,7 @@ class Scenario:
     rates: Rates = field(default_factory=Rates)
     robot: RobotDescription = field(default_factory=RobotDescription)
     drive: DriveConfig = field(default_factory=DriveConfig)
+    events: EventsConfig = field(default_factory=EventsConfig)
 
     def __post_init__(self) -> None:
         require_positive("", duration_s=self.duration_s)

@@ -483,7 +483,7 @@ def test_recording_is_time_ordered_with_rates_and_metadata_as_documented() -> No
     first = [type(s) for s in rec.samples if s.stamp_ns == 0]
     assert first == [WheelSample, TruthSample, LandmarkSample, ScanSample]
     assert set(rec.metadata) == {
-        "world", "seed", "sim", "wheel_noise", "landmark_noise", "lidar_range_std_m"
+        "world", "seed", "sim", "wheel_noise", "landmark_noise", "lidar_range_std_m", "events"
     }
     assert rec.metadata["world"] == "basic"
     assert rec.metadata["seed"] == 4
