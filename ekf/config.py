@@ -38,15 +38,19 @@ class EkfConfig:
     - ``iteration_tol``: the iterated update stops when no state entry moved more than this
       (metres or radians) in an iteration.
     - ``jacobians``: where the Jacobians are evaluated (:mod:`twinslam.ekf.linearisation`).
-      ``"current"`` (default): at the latest estimate, the textbook EKF.
+      ``"current"``: at the latest estimate, the textbook EKF (Thrun et al. table 10.2; the
+      form the one-step parity with a Gauss-Newton step holds for).
       ``"first_estimates"``: the FEJ-EKF (Huang, Mourikis & Roumeliotis, ICRA 2008 / ISER
       2008), which keeps the three unobservable directions of planar SLAM (a translation and a
       rotation of everything) unobservable in the linearised system, so that the heading
       variance does not shrink below what the data support.  ``"observability_constrained"``:
       the OC-EKF (Huang, Mourikis & Roumeliotis, IJRR 29(5), 2010), the same guarantee with
       Jacobians as close to the current estimate as it allows; prefer it to FEJ where first
-      estimates can be poor (landmarks first seen from an uncertain pose).  Both linearise
-      once: not with ``iterations > 1``.
+      estimates can be poor (landmarks first seen from an uncertain pose).  It is the
+      default: the textbook EKF claims heading information that the data do not hold, and
+      after long stretches without landmarks that overconfidence shows as a pose error many
+      of its own standard deviations wide (docs/drift.md).  Both linearise once: not with
+      ``iterations > 1``.
     - ``ambiguous``: what the filter does with an observation its own (unknown-association)
       policy rejected because it could not tell neighbouring landmarks apart.  ``"reject"``
       (default): nothing, as the policy said.  ``"mixture"``: the Gaussian-sum update over
@@ -61,6 +65,15 @@ class EkfConfig:
     - ``ambiguous_radius_m``: every candidate lies within this distance of the likeliest one.
     - ``ambiguous_max_extent_m``: the gate of the likeliest candidate reaches no farther than
       this (``.inf``: no bound); set it below the distance between landmark clusters.
+    - ``close_iterations``: with ``iterations = 1``, an observation whose linearisation is poor
+      (the second-order term of the measurement model over the prior is more than
+      ``close_ratio`` of its innovation covariance: a landmark seen from close by while the
+      pose is uncertain) is corrected by the iterated update with this many linearisations
+      instead of one linear step (:mod:`twinslam.ekf.close_landmarks`); ``1`` (default):
+      off, every observation takes the ordinary update.  With ``jacobians = "current"`` only: the
+      iterated update relinearises at the current iterate, which would give back the
+      information about the unobservable directions that FEJ and OC withhold.
+    - ``close_ratio``: the threshold of that rule on ``lambda_max(S^-1 C2)``.
     """
 
     landmark_init: Literal["inverse", "placeholder"] = "inverse"
@@ -69,11 +82,13 @@ class EkfConfig:
     growth_factor: float = 2.0
     iterations: int = 1
     iteration_tol: float = 1e-6
-    jacobians: JacobianChoice = "current"
+    jacobians: JacobianChoice = "observability_constrained"
     ambiguous: Literal["reject", "mixture"] = "reject"
     ambiguous_gate_d2: float = 16.0
     ambiguous_radius_m: float = 0.5
     ambiguous_max_extent_m: float = math.inf
+    close_iterations: int = 1
+    close_ratio: float = 0.05
 
     def __post_init__(self) -> None:
         require_choice("ekf", "landmark_init", self.landmark_init, ("inverse", "placeholder"))
@@ -82,10 +97,11 @@ class EkfConfig:
             placeholder_variance_m2=self.placeholder_variance_m2,
             iteration_tol=self.iteration_tol,
             ambiguous_gate_d2=self.ambiguous_gate_d2,
+            close_ratio=self.close_ratio,
         )
         require_positive("ekf", allow_inf=True, ambiguous_max_extent_m=self.ambiguous_max_extent_m)
         require_nonnegative("ekf", ambiguous_radius_m=self.ambiguous_radius_m)
-        for name in ("initial_capacity", "iterations"):
+        for name in ("initial_capacity", "iterations", "close_iterations"):
             value = getattr(self, name)
             if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
                 raise ConfigError(f"ekf.{name} must be an integer >= 1, got {value!r}")

@@ -22,7 +22,8 @@ Each cycle:
 The models and their Jacobians are in :mod:`twinslam.ekf.models`.  Three choices are strategies
 beside this core: where the Jacobians are evaluated (:mod:`twinslam.ekf.linearisation`:
 textbook, first estimates, observability constrained), the update of the matched observations
-(one at a time here, or iterated, :mod:`twinslam.ekf.iterated`), and what happens to rejected
+(one at a time, the poorly linearised ones of close landmarks iterated,
+:mod:`twinslam.ekf.close_landmarks`; or all iterated jointly, :mod:`twinslam.ekf.iterated`), and what happens to rejected
 ambiguous observations (:mod:`twinslam.ekf.mixture`).  The storage of ``mu`` and ``Sigma``
 (growable buffers, ``Sigma`` in its lower triangle) is
 :class:`twinslam.ekf.covariance.StateGaussian`.
@@ -41,6 +42,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from twinslam.ekf import models
+from twinslam.ekf.close_landmarks import CloseLandmarkRule
 from twinslam.ekf.config import EkfConfig
 from twinslam.ekf.covariance import StateGaussian, check_pose_covariance
 from twinslam.ekf.errors import EkfError, EkfInputError
@@ -108,10 +110,22 @@ class EkfSlam:
             pose0, cov0, capacity=cfg.initial_capacity, growth_factor=cfg.growth_factor
         )
         self._lin = make_linearisation(cfg.jacobians, pose0)
-        self._iterated = (
+        # the update of the matched observations: all of a batch iterated jointly, or one at a
+        # time with the poorly linearised ones iterated (ekf/close_landmarks.py)
+        self._matched: IteratedUpdate | CloseLandmarkRule = (
             IteratedUpdate(self._state, iterations=cfg.iterations, tolerance=cfg.iteration_tol)
             if cfg.iterations > 1
-            else None
+            else CloseLandmarkRule(
+                self._state,
+                self._correct,
+                ratio=(
+                    cfg.close_ratio
+                    if cfg.close_iterations > 1 and cfg.jacobians == "current"
+                    else math.inf
+                ),
+                iterations=cfg.close_iterations,
+                tolerance=cfg.iteration_tol,
+            )
         )
         # the mixture update serves the filter's own unknown-association policy only
         self._ambiguous: AmbiguousUpdate = (
@@ -147,9 +161,14 @@ class EkfSlam:
         return int(self._ambiguous.diagnostics().get("mixture_updates", 0))
 
     def diagnostics(self) -> Mapping[str, float]:
-        """``{"mixture_updates": n}`` when the mixture update is on, and the association
-        policy's own counts (e.g. the joint searches cut short)."""
-        return {**self._ambiguous.diagnostics(), **diagnostics_of(self._policy)}
+        """``{"mixture_updates": n}`` when the mixture update is on, ``{"close_iterated": n}``
+        (observations the close-landmark rule iterated), and the association policy's own
+        counts (e.g. the joint searches cut short)."""
+        return {
+            **self._ambiguous.diagnostics(),
+            **diagnostics_of(self._matched),
+            **diagnostics_of(self._policy),
+        }
 
     @property
     def dim(self) -> int:
@@ -378,15 +397,10 @@ class EkfSlam:
     def _update_matched(
         self, obs: Observations, matched: Sequence[Association]
     ) -> list[ObservationOutcome]:
-        """The matched observations, one at a time, or jointly by the iterated update."""
+        """The matched observations, one at a time (the poorly linearised ones iterated,
+        :class:`CloseLandmarkRule`), or jointly by the iterated update."""
         landmarks = [self._index_of[a.landmark_id] for a in matched if a.landmark_id is not None]
-        if self._iterated is not None:
-            return self._iterated(obs, matched, landmarks)
-        out = []
-        for a, j in zip(matched, landmarks, strict=True):
-            y, s, d2 = self._correct(j, obs, a.index)
-            out.append(ObservationOutcome(a.index, Decision.MATCHED, a.landmark_id, y, s, d2))
-        return out
+        return self._matched(obs, matched, landmarks)
 
     def _correct(self, j: int, obs: Observations, i: int) -> tuple[FloatArray, FloatArray, float]:
         """Correct with observation ``i`` of the landmark at state index ``j``; returns the

@@ -16,6 +16,7 @@ from scipy.stats import chi2
 from tests.beliefs import belief_from_state
 from twinslam.frontend.association import (
     AssociationConfig,
+    GatedKnownPolicy,
     JcbbPolicy,
     KnownPolicy,
     LandmarkBelief,
@@ -450,7 +451,7 @@ def test_jcbb_needs_the_joint_covariance() -> None:
 
 def test_make_policy_builds_each_policy_from_config() -> None:
     for name, cls in (
-        ("known", KnownPolicy),
+        ("known", GatedKnownPolicy),  # gated by default (known_gate_d2)
         ("nearest", NearestPolicy),
         ("mahalanobis", MahalanobisPolicy),
         ("jcbb", JcbbPolicy),

@@ -49,6 +49,10 @@ from twinslam.frontend.types import (
 )
 from twinslam.sim.run import simulate
 
+#: the textbook EKF (Jacobians at the current estimate), the form these tests check against
+#: the dense reference; the default configuration is observability constrained
+TEXTBOOK = EkfConfig(jacobians="current")
+
 # --------------------------------------------------------------------------------------------
 # helpers: a known-id policy, a synthetic world
 # --------------------------------------------------------------------------------------------
@@ -188,7 +192,7 @@ def make_ekf(
     policy: object | None = None, config: EkfConfig | None = None, cov0: float = 1e-8
 ) -> EkfSlam:
     return EkfSlam(
-        config or EkfConfig(),
+        config or TEXTBOOK,
         initial_pose=Pose2(0.0, 0.0, 0.0),
         initial_cov=cov0 * np.eye(3),
         policy=policy or known_policy(),  # type: ignore[arg-type]
@@ -341,7 +345,7 @@ def test_predict_equals_dense_and_touches_only_robot_rows() -> None:
 
 @pytest.mark.parametrize("landmark_init", ["inverse", "placeholder"])
 def test_update_equals_dense_joseph_update(landmark_init: str) -> None:
-    ekf = _populated(EkfConfig(landmark_init=landmark_init))  # type: ignore[arg-type]
+    ekf = _populated(EkfConfig(jacobians="current", landmark_init=landmark_init))  # type: ignore[arg-type]
     x, p = ekf.state, ekf.covariance
     obs = _obs([0.95, 1.85], [0.25, -0.45], [4, 7], stamp_ns=10**9)
     report = ekf.update(obs)
@@ -520,7 +524,7 @@ def test_new_landmark_covariance_is_the_inverse_model_augmentation() -> None:
 
 def test_placeholder_initialisation_approaches_the_inverse_model() -> None:
     inverse = _populated()
-    placeholder = _populated(EkfConfig(landmark_init="placeholder", placeholder_variance_m2=1e6))
+    placeholder = _populated(EkfConfig(jacobians="current", landmark_init="placeholder", placeholder_variance_m2=1e6))
     for ekf in (inverse, placeholder):
         ekf.update(_obs([1.7], [0.8], [42], stamp_ns=10**9))
     # a large finite prior followed by an update tends to the proper initialisation
@@ -611,8 +615,8 @@ def test_fast_pose_covariance_check_decides_as_the_shared_check(cov: FloatArray)
 
 
 def test_capacity_grows_geometrically_and_keeps_the_state() -> None:
-    small = make_ekf(config=EkfConfig(initial_capacity=2, growth_factor=2.0), cov0=1e-4)
-    large = make_ekf(config=EkfConfig(initial_capacity=64), cov0=1e-4)
+    small = make_ekf(config=EkfConfig(jacobians="current", initial_capacity=2, growth_factor=2.0), cov0=1e-4)
+    large = make_ekf(config=EkfConfig(jacobians="current", initial_capacity=64), cov0=1e-4)
     caps = []
     for k in range(20):
         obs = _obs([1.0 + 0.1 * k], [0.3 * k - 3.0], [k], stamp_ns=k)
@@ -679,11 +683,11 @@ def test_estimate_and_trajectory() -> None:
 
 def test_config_rejects_bad_values() -> None:
     with pytest.raises(ConfigError, match="landmark_init"):
-        EkfConfig(landmark_init="guess")  # type: ignore[arg-type]
+        EkfConfig(jacobians="current", landmark_init="guess")  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match="growth_factor"):
-        EkfConfig(growth_factor=1.0)
+        EkfConfig(jacobians="current", growth_factor=1.0)
     with pytest.raises(ConfigError, match="placeholder_variance_m2"):
-        EkfConfig(placeholder_variance_m2=-1.0)
+        EkfConfig(jacobians="current", placeholder_variance_m2=-1.0)
     with pytest.raises(ConfigError, match="jacobians"):
         EkfConfig(jacobians="latest")  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match="iterations"):
@@ -694,16 +698,16 @@ def test_config_rejects_bad_values() -> None:
 
 def test_config_rejects_bad_ambiguous_update_values() -> None:
     with pytest.raises(ConfigError, match=r"ekf\.ambiguous must be"):
-        EkfConfig(ambiguous="average")  # type: ignore[arg-type]
+        EkfConfig(jacobians="current", ambiguous="average")  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match="iterations"):
-        EkfConfig(ambiguous="mixture", iterations=2)
+        EkfConfig(ambiguous="mixture", iterations=2, jacobians="current")
     with pytest.raises(ConfigError, match="ambiguous_gate_d2"):
-        EkfConfig(ambiguous_gate_d2=0.0)
+        EkfConfig(jacobians="current", ambiguous_gate_d2=0.0)
     with pytest.raises(ConfigError, match="ambiguous_radius_m"):
-        EkfConfig(ambiguous_radius_m=-0.1)
+        EkfConfig(jacobians="current", ambiguous_radius_m=-0.1)
     for extent in (0.0, math.nan):
         with pytest.raises(ConfigError, match="ambiguous_max_extent_m"):
-            EkfConfig(ambiguous_max_extent_m=extent)
+            EkfConfig(jacobians="current", ambiguous_max_extent_m=extent)
 
 
 # --------------------------------------------------------------------------------------------
@@ -753,7 +757,7 @@ def test_mixture_update_is_the_moment_matched_sum_of_the_candidates_updates(
     made with either landmark, computed here from two copies given the match explicitly.  The
     weights' likelihoods take one measurement's spread (``Observations.single_cov``, here the
     variances scaled by ``scale``); the updates keep the observation's covariance."""
-    config = EkfConfig(ambiguous="mixture")
+    config = EkfConfig(jacobians="current", ambiguous="mixture")
     r_cov = _BETWEEN.cov[0]
     r_weights = np.sqrt(np.outer(scale, scale)) * r_cov
     between = dataclasses.replace(_BETWEEN, single_cov=r_weights[None])
@@ -780,11 +784,11 @@ def test_mixture_update_is_the_moment_matched_sum_of_the_candidates_updates(
     dev = diff - w @ diff
     cov = sum(wk * (ck + np.outer(dk, dk)) for wk, ck, dk in zip(w, covs, dev, strict=True))
 
-    assert ekf.diagnostics() == {"mixture_updates": 0}
+    assert ekf.diagnostics()["mixture_updates"] == 0
     report = ekf.update(between)
     assert [o.decision for o in report.outcomes] == [Decision.REJECTED]
     assert ekf.mixture_updates == 1
-    assert ekf.diagnostics() == {"mixture_updates": 1}
+    assert ekf.diagnostics()["mixture_updates"] == 1
     np.testing.assert_allclose(ekf.state, mean, atol=1e-12)
     np.testing.assert_allclose(ekf.covariance, cov, atol=1e-14)
     np.linalg.cholesky(ekf.covariance)
@@ -793,11 +797,11 @@ def test_mixture_update_is_the_moment_matched_sum_of_the_candidates_updates(
 @pytest.mark.parametrize(
     ("case", "config", "policy_name"),
     [
-        ("off by default", EkfConfig(), "scripted"),
-        ("known association: a rejected id is a misread", EkfConfig(ambiguous="mixture"), "known"),
-        ("candidates farther apart", EkfConfig(ambiguous="mixture", ambiguous_radius_m=0.1), ""),
-        ("gate reaches too far", EkfConfig(ambiguous="mixture", ambiguous_max_extent_m=0.05), ""),
-        ("one candidate", EkfConfig(ambiguous="mixture", ambiguous_gate_d2=0.5), ""),
+        ("off by default", TEXTBOOK, "scripted"),
+        ("known association: a rejected id is a misread", EkfConfig(jacobians="current", ambiguous="mixture"), "known"),
+        ("candidates farther apart", EkfConfig(jacobians="current", ambiguous="mixture", ambiguous_radius_m=0.1), ""),
+        ("gate reaches too far", EkfConfig(jacobians="current", ambiguous="mixture", ambiguous_max_extent_m=0.05), ""),
+        ("one candidate", EkfConfig(jacobians="current", ambiguous="mixture", ambiguous_gate_d2=0.5), ""),
     ],
 )
 def test_mixture_update_is_not_made_outside_its_conditions(
@@ -809,7 +813,7 @@ def test_mixture_update_is_not_made_outside_its_conditions(
     after = _snapshot(ekf)
     assert ekf.mixture_updates == 0, case
     if config.ambiguous == "reject" or policy_name == "known":  # the mixture update is off
-        assert ekf.diagnostics() == {}, case
+        assert "mixture_updates" not in ekf.diagnostics(), case
     assert np.array_equal(before[0], after[0]), case
     assert np.array_equal(before[1], after[1]), case
 
@@ -819,7 +823,7 @@ def test_mixture_update_leaves_out_a_landmark_another_observation_took() -> None
     for the rejected one: no mixture; the filter is the one given the same decisions."""
     frame = _obs([2.52, 2.52], [0.045, 0.012], [1, 2], stamp_ns=100_000_000)
     decisions = [Association(0, Decision.MATCHED, 1), Association(1, Decision.REJECTED, None)]
-    ekf = _pair_filter(EkfConfig(ambiguous="mixture"), "scripted", decisions)
+    ekf = _pair_filter(EkfConfig(jacobians="current", ambiguous="mixture"), "scripted", decisions)
     twin = copy.deepcopy(ekf)
     twin.update(frame, decisions)
     ekf.update(frame)
@@ -1007,7 +1011,7 @@ def test_bad_odometry_is_rejected_and_leaves_the_state_unchanged(case: str) -> N
 def test_initial_covariance_must_be_positive_semidefinite() -> None:
     with pytest.raises(EkfInputError, match="initial_cov"):
         EkfSlam(
-            EkfConfig(),
+            TEXTBOOK,
             initial_pose=Pose2.identity(),
             initial_cov=-np.eye(3),
             policy=known_policy(),
@@ -1117,7 +1121,7 @@ def run_recording(
         recording.robot, WheelNoise(**recording.metadata["wheel_noise"]), recording.initial_pose
     )
     ekf = EkfSlam(
-        config or EkfConfig(),
+        config or TEXTBOOK,
         initial_pose=recording.initial_pose,
         initial_cov=np.diag([1e-12, 1e-12, 1e-12]) if initial_cov is None else initial_cov,
         policy=make_policy(AssociationConfig(policy=policy)),  # type: ignore[arg-type]

@@ -23,7 +23,7 @@ def test_iterated_ekf_update_reaches_the_posterior_mode() -> None:
 
     def build(iterations: int) -> EkfSlam:
         ekf = EkfSlam(
-            EkfConfig(iterations=iterations),
+            EkfConfig(iterations=iterations, jacobians="current"),
             initial_pose=Pose2(0.0, 0.0, 0.0),
             initial_cov=np.diag([1e-4, 1e-4, 1e-4]),
             policy=KnownPolicy(),
