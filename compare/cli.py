@@ -308,6 +308,13 @@ def _run_one(config: RunConfig, out: Path, a: argparse.Namespace) -> Evaluation:
     if getattr(a, "export_bag", None) is not None:
         _export(evaluation, a.export_bag, overwrite=a.overwrite)
     print(_summary(evaluation))
+    from twinslam.compare.drift_events import unexplained
+
+    linearisation = evaluation.labels.get("ekf_linearisation")
+    if linearisation is not None:
+        print(f"ekf linearisation: {linearisation} (ekf.jacobians)")
+    for line in unexplained(evaluation):
+        print(line)
     for name, error in evaluation.run.failures.items():
         print(f"twinslam: {name} failed and was dropped: {_shorten(error)}", file=sys.stderr)
     for name, er in evaluation.run.estimators.items():

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from twinslam.compare import drift_events
 from twinslam.compare.evaluation import LABELS, EstimatorEvaluation, Evaluation
 from twinslam.compare.geometry import ellipse_points
 from twinslam.compare.metrics import CONFIDENCE, Alignment, chi2_band
@@ -220,12 +221,22 @@ def errors_figure(evaluation: Evaluation) -> Any | None:
         for k, unit in enumerate(units):
             axes[k, col].set_ylabel(unit)
             axes[k, col].grid(True, alpha=0.3)
+            drift_events.mark(axes[k, col], evaluation, resighted_by=_resighting_source(slam))
         axes[-1, col].set_xlabel("time [s]")
         _legend(axes[0, col])
     axes[0, 0].set_title(f"Error against time (estimate - truth) with ±3σ bands, {align}")
     if columns == 2:
         axes[0, 1].set_title(f"SLAM back ends only (zoom), ±3σ bands, {align}")
+    fig.text(0.01, 0.005, "red: unmodelled events of the recording (dashed: an instant); grey "
+             f"dotted: a landmark matched again after {drift_events.GAP_S:g} s without "
+             f"(by the {LABELS.get(_resighting_source(slam) or '', 'SLAM')})", fontsize=7)
     return fig
+
+
+def _resighting_source(slam: list[EstimatorEvaluation]) -> str | None:
+    """The estimator whose re-sightings are marked: the EKF if it ran, else the first."""
+    names = [e.name for e in slam]
+    return "ekf" if "ekf" in names else (names[0] if names else None)
 
 
 def drift_figure(evaluation: Evaluation) -> Any | None:

@@ -163,6 +163,9 @@ def run_labels(config: RunConfig) -> dict[str, Any]:
         "sensor": config.sensor,
         "association": config.association.policy,
         "seed": config.seed,
+        # which EKF ran (ekf.jacobians): the textbook, first-estimates or
+        # observability-constrained linearisation
+        "ekf_linearisation": config.ekf.jacobians if "ekf" in config.backends else None,
     }
 
 

@@ -123,12 +123,16 @@ class AssociationConfig:
       landmark; between the gates it is rejected (no update).  A correct match exceeds 100 with
       probability 2e-22.  The upper gate must stay below the ``d2`` of neighbouring landmarks
       against each other: a landmark within the upper gate of a mapped one is never added.
-    - ``known_gate_d2 = 25`` (``known`` only; ``None``: off): a ``MATCHED`` decision whose
-      ``d2`` against the landmark its id names exceeds it is ``REJECTED`` and reported, never
-      applied (:class:`GatedKnownPolicy`): a correct match of a consistent estimator exceeds it
-      with probability ``e^-12.5 = 3.7e-6``, so what it rejects is a misread id or an event the
-      estimator's models do not explain (a slip, a bump, an overconfident belief).  ``None``
-      applies every innovation, however large.
+    - ``known_gate_d2 = 100`` (10 sigma, as ``new_gate_d2``; ``known`` only; ``None``: off):
+      a ``MATCHED`` decision whose ``d2`` against the landmark its id names exceeds it is
+      ``REJECTED`` and reported, never applied (:class:`GatedKnownPolicy`): a correct match of
+      a consistent estimator exceeds it with probability 2e-22, so what it rejects is a
+      misread id or an event the estimator's models do not explain (a kidnap, a large bump,
+      a badly overconfident belief).  An estimator that such an event left farther from the
+      truth than the gate allows rejects every later sighting of the landmarks it knows: the
+      rejections are reported, and a run summary names them (``twinslam run``).  ``None``
+      applies every innovation, however large; a tighter gate (e.g. 16) suits a sensor that
+      misreads ids.
     - ``nearest_max_distance_m = 0.3``: the ``nearest`` policy's threshold on the map-frame
       Euclidean distance; choose it below half the spacing of neighbouring landmarks.
     - ``jcbb_confidence``: the joint compatibility gate of ``jcbb`` is
@@ -157,7 +161,7 @@ class AssociationConfig:
     nearest_max_distance_m: float = 0.3
     match_gate_d2: float = 16.0
     new_gate_d2: float = 100.0
-    known_gate_d2: float | None = 25.0
+    known_gate_d2: float | None = 100.0
     jcbb_confidence: float = 0.999
     jcbb_max_nodes: int = 20_000
     jcbb_max_time_s: float | None = None

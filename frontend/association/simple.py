@@ -56,7 +56,7 @@ class GatedKnownPolicy:
     the observation against the landmark its id names, ``d2 > known_gate_d2`` makes it
     ``REJECTED`` (the validation gate, :mod:`~twinslam.frontend.association.gates`).  ``NEW``
     decisions (a first sighting) pass.  ``distance`` of a checked decision is that ``d2``.
-    It is the default known association (``known_gate_d2 = 25``): it guards against a sensor
+    It is the default known association (``known_gate_d2 = 100``): it guards against a sensor
     whose ids are sometimes wrong, such as a camera reading barcodes, and keeps an innovation
     that the estimator's models cannot explain out of the estimate, reported as ``REJECTED``.
     """

@@ -1,7 +1,7 @@
 # The sparse hall (sparse_hall.yaml) with three unmodelled events: a slippery patch of floor on
-# the right side of the loop (the left wheel loses 20 % of its motion, the right one 5 %, so
-# the robot turns and slows without its odometry knowing), a bump (shoved 8 cm sideways and
-# turned 0.1 rad) on the bottom side in the first lap, and a short kidnap (carried 0.3 m and
+# the right side of the loop (the left wheel loses 4 % of its motion, the right one 2 %, so
+# the robot turns and slows without its odometry knowing), a bump (shoved 5 cm sideways and
+# turned 0.05 rad) on the bottom side in the first lap, and a short kidnap (carried 0.3 m and
 # turned 0.2 rad) near the top right corner of the loop in the second lap.  The simulator
 # records each in ground truth and in the recording's metadata (``events``).
 twinslam_sim:
@@ -32,11 +32,11 @@ twinslam_sim:
         x_max_m: [5.5]
         y_min_m: [-0.8]
         y_max_m: [0.4]
-        left_loss: [0.2]
-        right_loss: [0.05]
+        left_loss: [0.04]
+        right_loss: [0.02]
       displacements:
         time_s: [30.0, 265.0]
-        dx_m: [-0.08, 0.2]
+        dx_m: [-0.05, 0.2]
         dy_m: [0.0, -0.22]
-        dtheta_rad: [0.1, -0.2]
+        dtheta_rad: [0.05, -0.2]
         kind: [bump, kidnap]

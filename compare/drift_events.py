@@ -1,0 +1,157 @@
+"""What a report marks about drift: the simulator's unmodelled events, the times a landmark is
+seen again after a gap (where drift is corrected), and what the estimators did not explain.
+
+- **Unmodelled events**: the recording's metadata ``events`` (the simulator's slip patches,
+  bumps, kidnaps and collisions, :mod:`twinslam.sim.events`), as :class:`Marker` spans.
+- **Re-sightings**: per estimator, each time a landmark is matched again after at least
+  ``gap_s`` without a match of it (a return to mapped ground: the loop closures of a landmark
+  map), from its update reports.
+- **Unexplained** (:func:`unexplained`): per estimator, innovations far out of the gate
+  (rejected by the known-association gate, or applied with ``d2`` above ``gate_d2``), and the
+  intervals where the estimate's error leaves its own ±3σ band in x, y or heading (a jump or a
+  drift that its covariance does not cover).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from twinslam.compare.evaluation import Evaluation, EstimatorEvaluation
+from twinslam.frontend.types import Decision, UpdateReport
+
+#: a landmark unmatched this long and matched again counts as re-seen [s]
+GAP_S = 10.0
+#: an applied innovation beyond this squared Mahalanobis distance is far out of the gate
+#: (``P(chi2_2 > 25) = 3.7e-6``; the default known-association gate)
+GATE_D2 = 25.0
+#: an error outside the band for less than this is not reported [s]
+MIN_OUTSIDE_S = 1.0
+
+
+@dataclass(frozen=True)
+class Marker:
+    """A span ``[start_s, end_s]`` (equal for an instant) from the start of the run."""
+
+    kind: str
+    start_s: float
+    end_s: float
+
+
+def sim_events(evaluation: Evaluation) -> list[Marker]:
+    """The recording's unmodelled events (metadata ``events``), times from the run's start."""
+    t0 = _start_ns(evaluation)
+    out = []
+    for item in evaluation.run.metadata.get("events", []) or []:
+        try:
+            out.append(
+                Marker(str(item["kind"]), (int(item["start_ns"]) - t0) / 1e9,
+                       (int(item["end_ns"]) - t0) / 1e9)
+            )
+        except (KeyError, TypeError, ValueError):
+            continue  # a foreign recording's metadata: nothing to mark
+    return out
+
+
+def resightings(reports: Sequence[UpdateReport], start_ns: int, gap_s: float = GAP_S
+                ) -> list[tuple[float, int]]:
+    """``(time [s], landmark id)`` of each match of a landmark after ``gap_s`` without one."""
+    last: dict[int, int] = {}
+    out = []
+    for report in reports:
+        for o in report.outcomes:
+            if o.landmark_id is None or o.decision is Decision.REJECTED:
+                continue
+            prev = last.get(o.landmark_id)
+            if prev is not None and (report.stamp_ns - prev) / 1e9 >= gap_s:
+                out.append(((report.stamp_ns - start_ns) / 1e9, o.landmark_id))
+            last[o.landmark_id] = report.stamp_ns
+    return out
+
+
+def _start_ns(evaluation: Evaluation) -> int:
+    run = evaluation.run
+    return run.truth[0].stamp_ns if run.truth else run.start_ns
+
+
+def _outside(e: EstimatorEvaluation, t0_ns: int) -> list[Marker]:
+    t = e.trajectory
+    if t is None or len(t.stamps_s) == 0:
+        return []
+    err, sig = np.abs(t.error_xyt), t.sigma_xyt
+    out_mask = np.any(err > 3.0 * sig, axis=1)
+    times = t.stamps_s - t0_ns / 1e9
+    spans = []
+    edges = np.flatnonzero(np.diff(np.r_[0, out_mask.astype(np.int8), 0]))
+    for a, b in edges.reshape(-1, 2):
+        start, end = float(times[a]), float(times[b - 1])
+        if end - start >= MIN_OUTSIDE_S:
+            spans.append(Marker("outside 3σ", start, end))
+    return spans
+
+
+def unexplained(evaluation: Evaluation, gate_d2: float = GATE_D2) -> list[str]:
+    """One line per estimator that met something its models did not explain (module
+    docstring); empty when nothing was found."""
+    t0 = _start_ns(evaluation)
+    known = evaluation.labels.get("association") == "known"
+    lines = []
+    for name, e in evaluation.estimators.items():
+        if e.run is None or not e.run.ok or name == "odometry":
+            continue
+        far: list[float] = []
+        for report in e.run.reports:
+            for o in report.outcomes:
+                rejected = known and o.decision is Decision.REJECTED
+                applied_far = (
+                    o.decision is Decision.MATCHED
+                    and o.mahalanobis_sq is not None
+                    and o.mahalanobis_sq > gate_d2
+                )
+                if rejected or applied_far:
+                    far.append((report.stamp_ns - t0) / 1e9)
+        parts = []
+        if far:
+            parts.append(
+                f"{len(far)} innovations far out of the gate (d2 > {gate_d2:g}), "
+                f"{far[0]:.1f}-{far[-1]:.1f} s"
+            )
+        spans = _outside(e, t0)
+        if spans:
+            total = sum(s.end_s - s.start_s for s in spans)
+            first = ", ".join(f"{s.start_s:.1f}-{s.end_s:.1f} s" for s in spans[:3])
+            more = f" and {len(spans) - 3} more" if len(spans) > 3 else ""
+            parts.append(f"error beyond its 3σ for {total:.1f} s ({first}{more})")
+        if parts:
+            lines.append(f"unexplained: {name}: " + "; ".join(parts))
+    events = sim_events(evaluation)
+    if events and lines:
+        listed = ", ".join(
+            f"{m.kind} {m.start_s:.1f} s" if m.end_s == m.start_s
+            else f"{m.kind} {m.start_s:.1f}-{m.end_s:.1f} s"
+            for m in events
+        )
+        lines.append(f"unmodelled events in the recording: {listed}")
+    return lines
+
+
+def mark(ax: object, evaluation: Evaluation, *, resighted_by: str | None = None) -> None:
+    """Draw the events (red spans and lines) and, for ``resighted_by``'s reports, the
+    re-sightings (grey dotted lines) on a matplotlib axis whose x is time [s] from the start."""
+    from typing import Any
+
+    axis: Any = ax
+    for m in sim_events(evaluation):
+        if m.end_s > m.start_s:
+            axis.axvspan(m.start_s, m.end_s, color="red", alpha=0.10, lw=0)
+        else:
+            axis.axvline(m.start_s, color="red", lw=1.0, ls="--")
+    if resighted_by is None:
+        return
+    e = evaluation.estimators.get(resighted_by)
+    if e is None or e.run is None or not e.run.ok:
+        return
+    for t, _ in resightings(e.run.reports, _start_ns(evaluation)):
+        axis.axvline(t, color="0.4", lw=0.6, ls=":")
