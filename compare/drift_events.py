@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twinslam.compare.evaluation import Evaluation, EstimatorEvaluation
+from twinslam.compare.evaluation import EstimatorEvaluation, Evaluation
 from twinslam.frontend.types import Decision, UpdateReport
 
 #: a landmark unmatched this long and matched again counts as re-seen [s]

@@ -23,7 +23,8 @@ The models and their Jacobians are in :mod:`twinslam.ekf.models`.  Three choices
 beside this core: where the Jacobians are evaluated (:mod:`twinslam.ekf.linearisation`:
 textbook, first estimates, observability constrained), the update of the matched observations
 (one at a time, the poorly linearised ones of close landmarks iterated,
-:mod:`twinslam.ekf.close_landmarks`; or all iterated jointly, :mod:`twinslam.ekf.iterated`), and what happens to rejected
+:mod:`twinslam.ekf.close_landmarks`; or all iterated jointly, :mod:`twinslam.ekf.iterated`),
+and what happens to rejected
 ambiguous observations (:mod:`twinslam.ekf.mixture`).  The storage of ``mu`` and ``Sigma``
 (growable buffers, ``Sigma`` in its lower triangle) is
 :class:`twinslam.ekf.covariance.StateGaussian`.

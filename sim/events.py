@@ -54,16 +54,15 @@ class SlipPatches:
                     f"has {n}"
                 )
         for i in range(n):
-            require_finite(
-                "slip_patches",
-                **{f"x_min_m[{i}]": self.x_min_m[i], f"x_max_m[{i}]": self.x_max_m[i],
-                   f"y_min_m[{i}]": self.y_min_m[i], f"y_max_m[{i}]": self.y_max_m[i]},
-            )
-            require_fraction(
-                "slip_patches",
-                open_low=False,
-                **{f"left_loss[{i}]": self.left_loss[i], f"right_loss[{i}]": self.right_loss[i]},
-            )
+            corners: dict[str, Any] = {
+                f"x_min_m[{i}]": self.x_min_m[i], f"x_max_m[{i}]": self.x_max_m[i],
+                f"y_min_m[{i}]": self.y_min_m[i], f"y_max_m[{i}]": self.y_max_m[i],
+            }
+            require_finite("slip_patches", **corners)
+            losses: dict[str, Any] = {
+                f"left_loss[{i}]": self.left_loss[i], f"right_loss[{i}]": self.right_loss[i]
+            }
+            require_fraction("slip_patches", open_low=False, **losses)
             if not (self.x_min_m[i] < self.x_max_m[i] and self.y_min_m[i] < self.y_max_m[i]):
                 raise ConfigError(f"slip_patches: patch {i} is empty (min must be below max)")
 
@@ -98,11 +97,11 @@ class Displacements:
                     f"has {n}"
                 )
         for i in range(n):
-            require_finite(
-                "displacements",
-                **{f"time_s[{i}]": self.time_s[i], f"dx_m[{i}]": self.dx_m[i],
-                   f"dy_m[{i}]": self.dy_m[i], f"dtheta_rad[{i}]": self.dtheta_rad[i]},
-            )
+            values: dict[str, Any] = {
+                f"time_s[{i}]": self.time_s[i], f"dx_m[{i}]": self.dx_m[i],
+                f"dy_m[{i}]": self.dy_m[i], f"dtheta_rad[{i}]": self.dtheta_rad[i],
+            }
+            require_finite("displacements", **values)
             if self.time_s[i] < 0:
                 raise ConfigError(f"displacements.time_s[{i}] must be >= 0, got {self.time_s[i]}")
             if self.kind[i] not in DISPLACEMENT_KINDS:

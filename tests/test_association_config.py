@@ -145,7 +145,8 @@ def test_the_careful_rules_and_the_id_gate_change_decisions_in_that_scenario() -
 
 def test_make_policy_wraps_and_gates_as_configured() -> None:
     careful = CarefulConfig(enabled=True, **FRAME)
-    assert isinstance(make_policy(AssociationConfig(policy="known", known_gate_d2=None)), KnownPolicy)
+    ungated = AssociationConfig(policy="known", known_gate_d2=None)
+    assert isinstance(make_policy(ungated), KnownPolicy)
     assert isinstance(make_policy(AssociationConfig(policy="known")), GatedKnownPolicy)  # default
     gated = make_policy(AssociationConfig(policy="known", known_gate_d2=9.0, careful=careful))
     assert isinstance(gated, GatedKnownPolicy)  # the careful rules are for unknown association

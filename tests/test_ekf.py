@@ -10,6 +10,7 @@ import dataclasses
 import math
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pytest
@@ -52,6 +53,11 @@ from twinslam.sim.run import simulate
 #: the textbook EKF (Jacobians at the current estimate), the form these tests check against
 #: the dense reference; the default configuration is observability constrained
 TEXTBOOK = EkfConfig(jacobians="current")
+
+
+def mixture(**options: Any) -> EkfConfig:
+    """The textbook EKF with the mixture update of ambiguous observations."""
+    return EkfConfig(jacobians="current", ambiguous="mixture", **options)
 
 # --------------------------------------------------------------------------------------------
 # helpers: a known-id policy, a synthetic world
@@ -524,7 +530,9 @@ def test_new_landmark_covariance_is_the_inverse_model_augmentation() -> None:
 
 def test_placeholder_initialisation_approaches_the_inverse_model() -> None:
     inverse = _populated()
-    placeholder = _populated(EkfConfig(jacobians="current", landmark_init="placeholder", placeholder_variance_m2=1e6))
+    placeholder = _populated(EkfConfig(
+        jacobians="current", landmark_init="placeholder", placeholder_variance_m2=1e6
+    ))
     for ekf in (inverse, placeholder):
         ekf.update(_obs([1.7], [0.8], [42], stamp_ns=10**9))
     # a large finite prior followed by an update tends to the proper initialisation
@@ -615,7 +623,9 @@ def test_fast_pose_covariance_check_decides_as_the_shared_check(cov: FloatArray)
 
 
 def test_capacity_grows_geometrically_and_keeps_the_state() -> None:
-    small = make_ekf(config=EkfConfig(jacobians="current", initial_capacity=2, growth_factor=2.0), cov0=1e-4)
+    small = make_ekf(
+        config=EkfConfig(jacobians="current", initial_capacity=2, growth_factor=2.0), cov0=1e-4
+    )
     large = make_ekf(config=EkfConfig(jacobians="current", initial_capacity=64), cov0=1e-4)
     caps = []
     for k in range(20):
@@ -757,7 +767,7 @@ def test_mixture_update_is_the_moment_matched_sum_of_the_candidates_updates(
     made with either landmark, computed here from two copies given the match explicitly.  The
     weights' likelihoods take one measurement's spread (``Observations.single_cov``, here the
     variances scaled by ``scale``); the updates keep the observation's covariance."""
-    config = EkfConfig(jacobians="current", ambiguous="mixture")
+    config = mixture()
     r_cov = _BETWEEN.cov[0]
     r_weights = np.sqrt(np.outer(scale, scale)) * r_cov
     between = dataclasses.replace(_BETWEEN, single_cov=r_weights[None])
@@ -798,10 +808,10 @@ def test_mixture_update_is_the_moment_matched_sum_of_the_candidates_updates(
     ("case", "config", "policy_name"),
     [
         ("off by default", TEXTBOOK, "scripted"),
-        ("known association: a rejected id is a misread", EkfConfig(jacobians="current", ambiguous="mixture"), "known"),
-        ("candidates farther apart", EkfConfig(jacobians="current", ambiguous="mixture", ambiguous_radius_m=0.1), ""),
-        ("gate reaches too far", EkfConfig(jacobians="current", ambiguous="mixture", ambiguous_max_extent_m=0.05), ""),
-        ("one candidate", EkfConfig(jacobians="current", ambiguous="mixture", ambiguous_gate_d2=0.5), ""),
+        ("known association: a rejected id is a misread", mixture(), "known"),
+        ("candidates farther apart", mixture(ambiguous_radius_m=0.1), ""),
+        ("gate reaches too far", mixture(ambiguous_max_extent_m=0.05), ""),
+        ("one candidate", mixture(ambiguous_gate_d2=0.5), ""),
     ],
 )
 def test_mixture_update_is_not_made_outside_its_conditions(
@@ -823,7 +833,7 @@ def test_mixture_update_leaves_out_a_landmark_another_observation_took() -> None
     for the rejected one: no mixture; the filter is the one given the same decisions."""
     frame = _obs([2.52, 2.52], [0.045, 0.012], [1, 2], stamp_ns=100_000_000)
     decisions = [Association(0, Decision.MATCHED, 1), Association(1, Decision.REJECTED, None)]
-    ekf = _pair_filter(EkfConfig(jacobians="current", ambiguous="mixture"), "scripted", decisions)
+    ekf = _pair_filter(mixture(), "scripted", decisions)
     twin = copy.deepcopy(ekf)
     twin.update(frame, decisions)
     ekf.update(frame)

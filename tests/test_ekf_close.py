@@ -34,7 +34,8 @@ def _numeric_c2(d: FloatArray, sigma_d: FloatArray, eps: float = 1e-4) -> FloatA
                 _h(d + eu + ev) - _h(d + eu - ev) - _h(d - eu + ev) + _h(d - eu - ev)
             ) / (4 * eps * eps)
     return np.array(
-        [[0.5 * np.trace(hess[a] @ sigma_d @ hess[b] @ sigma_d) for b in range(2)] for a in range(2)]
+        [[0.5 * np.trace(hess[a] @ sigma_d @ hess[b] @ sigma_d) for b in range(2)]
+         for a in range(2)]
     )
 
 
@@ -103,7 +104,7 @@ def test_a_close_landmark_seen_from_an_uncertain_pose_is_iterated_and_a_certain_
 def test_the_rule_is_off_with_first_estimates_or_observability_constrained_jacobians() -> None:
     for jacobians in ("first_estimates", "observability_constrained"):
         ekf = _filter(
-            EkfConfig(jacobians=jacobians, close_iterations=3),  # type: ignore[arg-type]
+            EkfConfig(jacobians=jacobians, close_iterations=3),
             pose_std=0.2,
         )
         _see(ekf, Pose2(0.75, 0.15, 0.0))

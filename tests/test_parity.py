@@ -71,7 +71,9 @@ def one_step(offset: FloatArray) -> OneStep:
         z = np.array([math.hypot(d[0], d[1]), math.atan2(d[1], d[0])]) + shift
         return Observations(stamp_ns, z[:1], z[1:], RB_COV[None], np.array([5]))
 
-    ekf = EkfSlam(EkfConfig(jacobians="current"), initial_pose=pose0, initial_cov=P0, policy=KnownPolicy())
+    ekf = EkfSlam(
+        EkfConfig(jacobians="current"), initial_pose=pose0, initial_cov=P0, policy=KnownPolicy()
+    )
     config = GraphConfig(keyframe_distance_m=10.0, keyframe_angle_rad=10.0)
     graph = GraphSlam(config, initial_pose=pose0, initial_cov=P0, policy=KnownPolicy())
     first = measure(pose0, 0, np.array([0.01, -0.005]))  # the landmark seeds slightly off
