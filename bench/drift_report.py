@@ -3,7 +3,7 @@
 Usage::
 
     python bench/drift_report.py [--worlds sparse_hall figure_eight] [--seeds 2 3 4 5 6]
-                                 [--lidar] [--jobs 2] [--set ekf.jacobians=current ...]
+                                 [--lidar | --lidar-only] [--jobs 2] [--set ekf.jacobians=current ...]
 
 For every world and seed, one pass of the comparison layer (``compare.runner.run_config``, as
 ``twinslam run --world W --seed S --sensor fake --association known --no-batch`` runs it, with
@@ -137,11 +137,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--worlds", nargs="+", default=list(WORLDS))
     parser.add_argument("--seeds", nargs="+", type=int, default=[2, 3, 4, 5, 6])
     parser.add_argument("--lidar", action="store_true", help="also lidar + jcbb passes")
+    parser.add_argument("--lidar-only", action="store_true", help="only lidar + jcbb passes")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--set", dest="sets", action="append", default=[],
                         help="PATH=VALUE, an option of every run (e.g. ekf.jacobians=current)")
     args = parser.parse_args(argv)
-    sensors = ["fake", "lidar"] if args.lidar else ["fake"]
+    sensors = ["lidar"] if args.lidar_only else ["fake", "lidar"] if args.lidar else ["fake"]
     jobs = [(w, s, sensor) for sensor in sensors for w in args.worlds for s in args.seeds]
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         rows = list(pool.map(one, *zip(*jobs, strict=True), [args.sets] * len(jobs)))
