@@ -224,6 +224,10 @@ class EkfSlam:
         cross = h_r @ p_rm @ h_m_t
         hph = h_r @ p_rr @ h_r_t + cross + cross.transpose(0, 2, 1) + h_m @ p_mm @ h_m_t
         hph = 0.5 * (hph + hph.transpose(0, 2, 1))
+        if m and not np.all(hph[:, (0, 1), (0, 1)] >= 0.0):
+            # a broken covariance must stop the filter here: a policy would only see no match
+            raise EkfError("the covariance is not positive semi-definite: a landmark's "
+                           "predicted measurement has a negative variance")
         version = self._version
 
         def joint_hph(indices: Sequence[int]) -> FloatArray:
