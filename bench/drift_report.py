@@ -3,7 +3,8 @@
 Usage::
 
     python bench/drift_report.py [--worlds sparse_hall figure_eight] [--seeds 2 3 4 5 6]
-                                 [--lidar | --lidar-only] [--jobs 2] [--set ekf.jacobians=current ...]
+                                 [--lidar | --lidar-only] [--jobs 2]
+                                 [--set ekf.jacobians=current ...]
 
 For every world and seed, one pass of the comparison layer (``compare.runner.run_config``, as
 ``twinslam run --world W --seed S --sensor fake --association known --no-batch`` runs it, with
