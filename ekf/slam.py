@@ -22,7 +22,9 @@ Each cycle:
 The models and their Jacobians are in :mod:`twinslam.ekf.models`.  Three choices are strategies
 beside this core: where the Jacobians are evaluated (:mod:`twinslam.ekf.linearisation`:
 textbook, first estimates, observability constrained), the update of the matched observations
-(one at a time here, or iterated, :mod:`twinslam.ekf.iterated`), and what happens to rejected
+(one at a time, the poorly linearised ones of close landmarks iterated,
+:mod:`twinslam.ekf.close_landmarks`; or all iterated jointly, :mod:`twinslam.ekf.iterated`),
+and what happens to rejected
 ambiguous observations (:mod:`twinslam.ekf.mixture`).  The storage of ``mu`` and ``Sigma``
 (growable buffers, ``Sigma`` in its lower triangle) is
 :class:`twinslam.ekf.covariance.StateGaussian`.
@@ -41,6 +43,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from twinslam.ekf import models
+from twinslam.ekf.close_landmarks import CloseLandmarkRule
 from twinslam.ekf.config import EkfConfig
 from twinslam.ekf.covariance import StateGaussian, check_pose_covariance
 from twinslam.ekf.errors import EkfError, EkfInputError
@@ -109,10 +112,22 @@ class EkfSlam:
             pose0, cov0, capacity=cfg.initial_capacity, growth_factor=cfg.growth_factor
         )
         self._lin = make_linearisation(cfg.jacobians, pose0)
-        self._iterated = (
+        # the update of the matched observations: all of a batch iterated jointly, or one at a
+        # time with the poorly linearised ones iterated (ekf/close_landmarks.py)
+        self._matched: IteratedUpdate | CloseLandmarkRule = (
             IteratedUpdate(self._state, iterations=cfg.iterations, tolerance=cfg.iteration_tol)
             if cfg.iterations > 1
-            else None
+            else CloseLandmarkRule(
+                self._state,
+                self._correct,
+                ratio=(
+                    cfg.close_ratio
+                    if cfg.close_iterations > 1 and cfg.jacobians == "current"
+                    else math.inf
+                ),
+                iterations=cfg.close_iterations,
+                tolerance=cfg.iteration_tol,
+            )
         )
         # the mixture update serves the filter's own unknown-association policy only
         self._ambiguous: AmbiguousUpdate = (
@@ -149,9 +164,14 @@ class EkfSlam:
         return int(self._ambiguous.diagnostics().get("mixture_updates", 0))
 
     def diagnostics(self) -> Mapping[str, float]:
-        """``{"mixture_updates": n}`` when the mixture update is on, and the association
-        policy's own counts (e.g. the joint searches cut short)."""
-        return {**self._ambiguous.diagnostics(), **diagnostics_of(self._policy)}
+        """``{"mixture_updates": n}`` when the mixture update is on, ``{"close_iterated": n}``
+        (observations the close-landmark rule iterated), and the association policy's own
+        counts (e.g. the joint searches cut short)."""
+        return {
+            **self._ambiguous.diagnostics(),
+            **diagnostics_of(self._matched),
+            **diagnostics_of(self._policy),
+        }
 
     @property
     def dim(self) -> int:
@@ -206,6 +226,10 @@ class EkfSlam:
         cross = h_r @ p_rm @ h_m_t
         hph = h_r @ p_rr @ h_r_t + cross + cross.transpose(0, 2, 1) + h_m @ p_mm @ h_m_t
         hph = 0.5 * (hph + hph.transpose(0, 2, 1))
+        if m and not np.all(hph[:, (0, 1), (0, 1)] >= 0.0):
+            # a broken covariance must stop the filter here: a policy would only see no match
+            raise EkfError("the covariance is not positive semi-definite: a landmark's "
+                           "predicted measurement has a negative variance")
         version = self._version
 
         def joint_hph(indices: Sequence[int]) -> FloatArray:
@@ -383,15 +407,10 @@ class EkfSlam:
     def _update_matched(
         self, obs: Observations, matched: Sequence[Association]
     ) -> list[ObservationOutcome]:
-        """The matched observations, one at a time, or jointly by the iterated update."""
+        """The matched observations, one at a time (the poorly linearised ones iterated,
+        :class:`CloseLandmarkRule`), or jointly by the iterated update."""
         landmarks = [self._index_of[a.landmark_id] for a in matched if a.landmark_id is not None]
-        if self._iterated is not None:
-            return self._iterated(obs, matched, landmarks)
-        out = []
-        for a, j in zip(matched, landmarks, strict=True):
-            y, s, d2 = self._correct(j, obs, a.index)
-            out.append(ObservationOutcome(a.index, Decision.MATCHED, a.landmark_id, y, s, d2))
-        return out
+        return self._matched(obs, matched, landmarks)
 
     def _correct(self, j: int, obs: Observations, i: int) -> tuple[FloatArray, FloatArray, float]:
         """Correct with observation ``i`` of the landmark at state index ``j``; returns the
