@@ -8,6 +8,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from twinslam.compare.sources import BAG_FLAG_FIELDS
+
 #: flag -> source field of the options that take one topic
 _TOPICS = {
     "--joint-topic": "sensor_msgs/JointState wheel joints",
@@ -17,20 +19,7 @@ _TOPICS = {
     "--twist-topic": "geometry_msgs/Twist or TwistStamped commanded velocity",
 }
 #: the source fields these flags set (``_check_conflicts``: they apply to --bag only)
-FIELDS = (
-    "joint_topic",
-    "landmark_topic",
-    "truth_topic",
-    "truth_frames",
-    "twist_topic",
-    "wheel_topics",
-    "wheel_units",
-    "wheel_signs",
-    "motion",
-    "lidar_mount",
-    "allow_partial",
-    "allow_stationary",
-)
+FIELDS = BAG_FLAG_FIELDS
 
 
 def _pair(kind: type) -> Any:

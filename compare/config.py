@@ -26,6 +26,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
+from twinslam.compare.sources import BAG_FLAG_FIELDS
 from twinslam.ekf.slam import EkfConfig
 from twinslam.frontend.association import AssociationConfig
 from twinslam.frontend.checks import require_nonnegative, require_positive
@@ -51,24 +52,7 @@ BackendName = Literal["odometry", "ekf", "graph"]
 #: the options of each source kind (the first is the one that selects it)
 _OPTIONS: dict[str, tuple[str, ...]] = {
     "world": ("world",),
-    "bag": (
-        "bag",
-        "scan_topic",
-        "odom_topic",
-        "robot_yaml",
-        "joint_topic",
-        "landmark_topic",
-        "truth_topic",
-        "truth_frames",
-        "twist_topic",
-        "wheel_topics",
-        "wheel_units",
-        "wheel_signs",
-        "motion",
-        "lidar_mount",
-        "allow_partial",
-        "allow_stationary",
-    ),
+    "bag": ("bag", "scan_topic", "odom_topic", "robot_yaml", *BAG_FLAG_FIELDS),
     "mrclam": ("mrclam", "robot"),
 }
 _REQUIRED: dict[str, tuple[str, ...]] = {"mrclam": ("robot",)}

@@ -12,10 +12,26 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from twinslam.frontend.sources.base import SourceAdapter
+#: the bag reader's options set from the command line (``twinslam run --bag``'s bag flags) and
+#: under ``source:``, beside ``scan_topic``, ``odom_topic`` and ``robot_yaml``
+BAG_FLAG_FIELDS = (
+    "joint_topic",
+    "landmark_topic",
+    "truth_topic",
+    "truth_frames",
+    "twist_topic",
+    "wheel_topics",
+    "wheel_units",
+    "wheel_signs",
+    "motion",
+    "lidar_mount",
+    "allow_partial",
+    "allow_stationary",
+)
 
 if TYPE_CHECKING:
     from twinslam.compare.config import RunConfig, SourceConfig
+    from twinslam.frontend.sources.base import SourceAdapter
 
 
 def _world(config: RunConfig) -> SourceAdapter:
