@@ -14,7 +14,9 @@ and its online ATE: each pose as it was estimated at its time, the figure compar
 filter's), EKF and graph pose NEES mean and median (3 dof), innovations each back end rejected
 (the known-association gate, ``association.known_gate_d2``), EKF observations relinearised by
 the iterated update of close landmarks (``ekf.close_iterations``), and, for lidar + jcbb, the
-landmarks mapped, duplicates and spurious ones (``compare.metrics.map_errors``).
+landmarks mapped, duplicates and spurious ones (``compare.metrics.map_errors``).  Then the
+drift table of each pass (``compare.drift_table``): landmark-free stretches, the error growth per
+metre in them, the pose NEES in them, loop closures and the mean correction at each.
 
 Targets (issue "drift and loop closure", known association): EKF NEES median inside the 95 %
 band of chi-square(3) and mean <= 10; EKF ATE <= 2x the graph's.  Each is judged per pass and
@@ -107,8 +109,27 @@ def one(world: str, seed: int, sensor: str, sets: list[str]) -> Row:
             "landmarks": e.map.estimated if e.map else None,
             "duplicates": e.map.duplicates if e.map else None,
             "spurious": e.map.spurious if e.map else None,
+            "drift": e.drift.summary() if e.drift is not None else None,
         }
     return Row(world, seed, sensor, out)
+
+
+def print_drift_tables(rows: list[Row]) -> None:
+    """The drift table of each pass (``compare.drift_table``, online estimates)."""
+    print("\ndrift table (online estimates): landmark-free stretches (count, metres), error growth "
+          "median [m/m], pose NEES in them, loop closures, mean correction [m]")
+    print(f"{'world':<14}{'seed':>5} {'sensor':<6}  {'estimator':<6}{'free':>5}{'m':>7}"
+          f"{'growth':>9}{'NEES':>7}{'closures':>9}{'corr':>8}")
+    for row in rows:
+        for name in ("ekf", "graph"):
+            d = row.values[name].get("drift")
+            if d is None:
+                continue
+            print(f"{row.world:<14}{row.seed:>5} {row.sensor:<6}  {name:<6}"
+                  f"{d['landmark_free_stretches']:>5}{_fmt(d['landmark_free_m'], '.1f'):>7}"
+                  f"{_fmt(d['growth_per_m_median'], '.4f'):>9}"
+                  f"{_fmt(d['nees_mean_landmark_free'], '.2f'):>7}{d['loop_closures']:>9}"
+                  f"{_fmt(d['correction_mean_m'], '.3f'):>8}")
 
 
 def _fmt(value: Any, spec: str = ".3f") -> str:
@@ -186,6 +207,7 @@ def main(argv: list[str] | None = None) -> int:
     if judged:
         print("passes of the targets over", judged, "known-association runs:",
               ", ".join(f"{k} {v}/{judged}" for k, v in passed.items()))
+    print_drift_tables(rows)
     return 0
 
 

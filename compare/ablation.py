@@ -141,7 +141,7 @@ def run_ablation(
     configs = variant_configs(source, seed, ekf_jacobians)
     runs = {name: run_config(cfg, recording=recording, progress=progress)
             for name, cfg in configs.items()}
-    evaluations = {name: evaluate(run, landmark_gate_m=configs[name].metrics.landmark_gate_m)
+    evaluations = {name: evaluate(run, configs[name].metrics)
                    for name, run in runs.items()}
     rings = tuple(scenario.world.walls.polygons()) or (_arena_ring(scenario),)
     rows = _table(evaluations, rings)

@@ -315,6 +315,31 @@ def _percent(e: dict[str, Any]) -> float | None:
     return None if right is None else 100.0 * right
 
 
+def _drift_lines(evaluation: Evaluation) -> list[str]:
+    """One line per estimator with landmark-free stretches: the drift table in brief."""
+    from twinslam.compare.evaluation import LABELS
+
+    lines = []
+    for name, e in evaluation.estimators.items():
+        if e.drift is None or not e.drift.stretches:
+            continue
+        d = e.drift.summary()
+        line = (
+            f"drift: {LABELS.get(name, name)}: error growth median "
+            f"{d['growth_per_m_median']:+.3f} m/m over {d['landmark_free_stretches']} "
+            f"landmark-free stretches ({d['landmark_free_m']:.1f} m)"
+        )
+        if d["nees_mean_landmark_free"] is not None:
+            line += f", pose NEES {d['nees_mean_landmark_free']:.2f} in them"
+        if d["loop_closures"]:
+            line += (
+                f"; {d['loop_closures']} loop closures corrected "
+                f"{d['correction_mean_m']:+.3f} m on average"
+            )
+        lines.append(line)
+    return lines
+
+
 def _run_one(config: RunConfig, out: Path, a: argparse.Namespace) -> Evaluation:
     from twinslam.compare.results import execute
 
@@ -331,6 +356,8 @@ def _run_one(config: RunConfig, out: Path, a: argparse.Namespace) -> Evaluation:
     if linearisation is not None:
         print(f"ekf linearisation: {linearisation} (ekf.jacobians)")
     for line in unexplained(evaluation):
+        print(line)
+    for line in _drift_lines(evaluation):
         print(line)
     for name, error in evaluation.run.failures.items():
         print(f"twinslam: {name} failed and was dropped: {_shorten(error)}", file=sys.stderr)

@@ -148,16 +148,29 @@ class NoiseConfig:
 @dataclass(frozen=True)
 class MetricsConfig:
     """How the judge measures: ``alignment`` ("none", "se2", "se3"), the largest time
-    difference [s] for associating an estimate to a ground-truth stamp, and the distance gate
-    [m] of the landmark matching."""
+    difference [s] for associating an estimate to a ground-truth stamp, the distance gate [m]
+    of the landmark matching, and the drift report's terms (:mod:`twinslam.compare.drift_table`,
+    :mod:`twinslam.compare.drift_events`): a stretch without a matched landmark of at least
+    ``landmark_free_s`` [s] is landmark-free, a landmark matched again after
+    ``resighting_gap_s`` [s] without is re-seen (a loop closure), and an applied innovation
+    beyond the squared Mahalanobis distance ``unexplained_d2`` is reported as unexplained
+    (``P(chi2_2 > 25) = 3.7e-6``)."""
 
     alignment: Literal["none", "se2", "se3"] = "none"
     max_time_diff_s: float = 0.01
     landmark_gate_m: float = 0.3
+    landmark_free_s: float = 5.0
+    resighting_gap_s: float = 10.0
+    unexplained_d2: float = 25.0
 
     def __post_init__(self) -> None:
         require_positive(
-            "metrics", max_time_diff_s=self.max_time_diff_s, landmark_gate_m=self.landmark_gate_m
+            "metrics",
+            max_time_diff_s=self.max_time_diff_s,
+            landmark_gate_m=self.landmark_gate_m,
+            landmark_free_s=self.landmark_free_s,
+            resighting_gap_s=self.resighting_gap_s,
+            unexplained_d2=self.unexplained_d2,
         )
 
 

@@ -4,29 +4,25 @@ seen again after a gap (where drift is corrected), and what the estimators did n
 - **Unmodelled events**: the recording's metadata ``events`` (the simulator's slip patches,
   bumps, kidnaps and collisions, :mod:`twinslam.sim.events`), as :class:`Marker` spans.
 - **Re-sightings**: per estimator, each time a landmark is matched again after at least
-  ``gap_s`` without a match of it (a return to mapped ground: the loop closures of a landmark
-  map), from its update reports.
+  ``metrics.resighting_gap_s`` without a match of it (a return to mapped ground: the loop
+  closures of a landmark map), from its update reports
+  (:func:`~twinslam.compare.drift_table.resightings`).
 - **Unexplained** (:func:`unexplained`): per estimator, innovations far out of the gate
-  (rejected by the known-association gate, or applied with ``d2`` above ``gate_d2``), and the
-  intervals where the estimate's error leaves its own ±3σ band in x, y or heading (a jump or a
-  drift that its covariance does not cover).
+  (rejected by the known-association gate, or applied with ``d2`` above
+  ``metrics.unexplained_d2``), and the intervals where the estimate's error leaves its own
+  ±3σ band in x, y or heading (a jump or a drift that its covariance does not cover).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
+from twinslam.compare.drift_table import resightings
 from twinslam.compare.evaluation import EstimatorEvaluation, Evaluation
-from twinslam.frontend.types import Decision, UpdateReport
+from twinslam.frontend.types import Decision
 
-#: a landmark unmatched this long and matched again counts as re-seen [s]
-GAP_S = 10.0
-#: an applied innovation beyond this squared Mahalanobis distance is far out of the gate
-#: (``P(chi2_2 > 25) = 3.7e-6``; the default known-association gate)
-GATE_D2 = 25.0
 #: an error outside the band for less than this is not reported [s]
 MIN_OUTSIDE_S = 1.0
 
@@ -42,7 +38,7 @@ class Marker:
 
 def sim_events(evaluation: Evaluation) -> list[Marker]:
     """The recording's unmodelled events (metadata ``events``), times from the run's start."""
-    t0 = _start_ns(evaluation)
+    t0 = evaluation.time_origin_ns
     out = []
     for item in evaluation.run.metadata.get("events", []) or []:
         try:
@@ -53,27 +49,6 @@ def sim_events(evaluation: Evaluation) -> list[Marker]:
         except (KeyError, TypeError, ValueError):
             continue  # a foreign recording's metadata: nothing to mark
     return out
-
-
-def resightings(reports: Sequence[UpdateReport], start_ns: int, gap_s: float = GAP_S
-                ) -> list[tuple[float, int]]:
-    """``(time [s], landmark id)`` of each match of a landmark after ``gap_s`` without one."""
-    last: dict[int, int] = {}
-    out = []
-    for report in reports:
-        for o in report.outcomes:
-            if o.landmark_id is None or o.decision is Decision.REJECTED:
-                continue
-            prev = last.get(o.landmark_id)
-            if prev is not None and (report.stamp_ns - prev) / 1e9 >= gap_s:
-                out.append(((report.stamp_ns - start_ns) / 1e9, o.landmark_id))
-            last[o.landmark_id] = report.stamp_ns
-    return out
-
-
-def _start_ns(evaluation: Evaluation) -> int:
-    run = evaluation.run
-    return run.truth[0].stamp_ns if run.truth else run.start_ns
 
 
 def _outside(e: EstimatorEvaluation, t0_ns: int) -> list[Marker]:
@@ -92,10 +67,11 @@ def _outside(e: EstimatorEvaluation, t0_ns: int) -> list[Marker]:
     return spans
 
 
-def unexplained(evaluation: Evaluation, gate_d2: float = GATE_D2) -> list[str]:
+def unexplained(evaluation: Evaluation) -> list[str]:
     """One line per estimator that met something its models did not explain (module
     docstring); empty when nothing was found."""
-    t0 = _start_ns(evaluation)
+    gate_d2 = evaluation.config.unexplained_d2
+    t0 = evaluation.time_origin_ns
     known = evaluation.labels.get("association") == "known"
     lines = []
     for name, e in evaluation.estimators.items():
@@ -153,5 +129,6 @@ def mark(ax: object, evaluation: Evaluation, *, resighted_by: str | None = None)
     e = evaluation.estimators.get(resighted_by)
     if e is None or e.run is None or not e.run.ok:
         return
-    for t, _ in resightings(e.run.reports, _start_ns(evaluation)):
+    gap_s = evaluation.config.resighting_gap_s
+    for t, _ in resightings(e.run.reports, evaluation.time_origin_ns, gap_s):
         axis.axvline(t, color="0.4", lw=0.6, ls=":")

@@ -17,6 +17,8 @@ from typing import Any
 
 import numpy as np
 
+from twinslam.compare.config import MetricsConfig
+from twinslam.compare.drift_table import DriftTable, drift_table
 from twinslam.compare.metrics import (
     CONFIDENCE,
     Alignment,
@@ -63,6 +65,8 @@ class EstimatorEvaluation:
     association: AssociationScores | None = None
     #: the map scored kind by kind, where the run's landmarks have kinds
     map_by_kind: Mapping[LandmarkKind, MapErrors] = field(default_factory=dict)
+    #: landmark-free stretches and loop closures of the online trajectory
+    drift: DriftTable | None = None
 
     @property
     def error(self) -> str | None:
@@ -81,6 +85,14 @@ class Evaluation:
     parity: Parity | None
     parity_batch: Parity | None
     labels: Mapping[str, Any]
+    #: how it was measured
+    config: MetricsConfig = field(default_factory=MetricsConfig)
+
+    @property
+    def time_origin_ns(self) -> int:
+        """Time zero of the report's time axes: the first ground-truth stamp, else the run's
+        start."""
+        return self.run.truth[0].stamp_ns if self.run.truth else self.run.start_ns
 
     def metrics(self) -> dict[str, Any]:
         """The ``metrics.json`` structure (keys of issue 6 plus the rest of the figures)."""
@@ -193,6 +205,7 @@ def _estimator_dict(e: EstimatorEvaluation, start_ns: int) -> dict[str, Any]:
             if e.run is not None and e.run.diagnostics
             else {}
         ),
+        "drift": e.drift.as_dict() if e.drift is not None else None,
         "runtime_s": e.run.runtime_s if e.run is not None else None,
         "query_s": e.run.query_s if e.run is not None else None,
         "error": e.error,
@@ -252,13 +265,15 @@ def _fit_pairs(
 
 def evaluate(
     run: RunResult,
+    metrics: MetricsConfig | None = None,
     *,
-    alignment: Alignment = Alignment.NONE,
-    max_time_diff_s: float = 0.01,
-    landmark_gate_m: float = 0.3,
     labels: Mapping[str, Any] | None = None,
 ) -> Evaluation:
-    """Every metric of every estimator of ``run`` (those not run get ``None`` throughout)."""
+    """Every metric of every estimator of ``run`` (those not run get ``None`` throughout),
+    measured as ``metrics`` says (its defaults when ``None``)."""
+    metrics = metrics if metrics is not None else MetricsConfig()
+    alignment = Alignment(metrics.alignment)
+    max_time_diff_s, landmark_gate_m = metrics.max_time_diff_s, metrics.landmark_gate_m
     estimators: dict[str, EstimatorEvaluation] = {}
     names = list(ESTIMATORS) + [n for n in run.estimators if n not in ESTIMATORS]
     for name in names:
@@ -307,6 +322,13 @@ def evaluate(
             online=online,
             note=note,
             association=scores,
+            drift=drift_table(
+                er.reports,
+                online,
+                run.truth[0].stamp_ns if run.truth else run.start_ns,
+                landmark_free_s=metrics.landmark_free_s,
+                resighting_gap_s=metrics.resighting_gap_s,
+            ),
         )
 
     def _parity(a: str, b: str) -> Parity | None:
@@ -322,6 +344,7 @@ def evaluate(
         parity=_parity("ekf", "graph"),
         parity_batch=_parity("ekf", "graph_batch"),
         labels=dict(labels or {}),
+        config=metrics,
     )
 
 

@@ -79,6 +79,18 @@ def _table(headers: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
     return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
 
 
+#: the drift table's columns: (key of ``estimators.X.drift`` in metrics.json, header)
+DRIFT_ROWS: Sequence[tuple[str, str]] = (
+    ("landmark_free_stretches", "landmark-free stretches"),
+    ("landmark_free_m", "their length [m]"),
+    ("growth_per_m_median", "error growth, median [m/m]"),
+    ("growth_per_m_max", "error growth, largest [m/m]"),
+    ("nees_mean_landmark_free", "pose NEES in them (3 dof)"),
+    ("loop_closures", "loop closures"),
+    ("correction_mean_m", "correction, mean [m]"),
+    ("correction_max_m", "correction, largest [m]"),
+)
+
 _CSS = """
 body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;margin:2em;
 color:#222;max-width:1100px}
@@ -166,6 +178,12 @@ def write_html(
         )
         del key
 
+    d_rows = [
+        [LABELS.get(n, n)] + [_fmt(est[n]["drift"].get(key)) for key, _ in DRIFT_ROWS]
+        for n in names
+        if est[n].get("drift")
+    ]
+
     notes = list(m["notes"]) + list(m["warnings"])
     if not m["has_ground_truth"]:
         notes.insert(
@@ -220,6 +238,14 @@ def write_html(
         )
         if p_rows
         else "<p>Parity needs both the EKF and the graph.</p>",
+        "<h2>Drift: landmark-free stretches and loop closures (online estimates)</h2>",
+        _table(["estimator"] + [label for _, label in DRIFT_ROWS], d_rows)
+        + f"<p>A stretch is landmark-free when no landmark is matched for at least "
+        f"{evaluation.config.landmark_free_s:g} s; a loop closure is a landmark matched again "
+        f"after {evaluation.config.resighting_gap_s:g} s without, its correction the position "
+        "error just before it minus the error just after.</p>"
+        if d_rows
+        else "<p>The drift table needs ground truth and a back end that matched landmarks.</p>",
         "<h2>Timing (wall clock)</h2>",
         _table(["component", "total [s]", "per odometry step [ms]"], t_rows),
         "<h2>Figures</h2>",
@@ -233,4 +259,4 @@ def write_html(
     return path
 
 
-__all__ = ["METRIC_ROWS", "write_html"]
+__all__ = ["DRIFT_ROWS", "METRIC_ROWS", "write_html"]

@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING, Any
 
 from evo.tools import file_interface
 
-from twinslam.compare.metrics import Alignment, points_to_evo, truth_to_evo
+from twinslam.compare.metrics import points_to_evo, truth_to_evo
 from twinslam.compare.report import Evaluation, evaluate, write_figures, write_html
 from twinslam.compare.runner import load_recording, resolve, run_config
 from twinslam.frontend.errors import InputError
@@ -205,13 +205,7 @@ def execute(
     if result.interrupted:
         # a part of a run is not its result: nothing is written, an earlier result stays
         raise KeyboardInterrupt
-    evaluation = evaluate(
-        result,
-        alignment=Alignment(config.metrics.alignment),
-        max_time_diff_s=config.metrics.max_time_diff_s,
-        landmark_gate_m=config.metrics.landmark_gate_m,
-        labels=run_labels(config),
-    )
+    evaluation = evaluate(result, config.metrics, labels=run_labels(config))
     folder = write_result_folder(
         evaluation, out, config_yaml=config_to_yaml(config), figures=figures, extra=extra
     )

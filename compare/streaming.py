@@ -12,14 +12,16 @@ truth before observations, so that an update always sees the pose predicted up t
 - at the end, every back end that can smooth (:class:`Smoother`) gives its batch solution as
   the estimator ``<name>_batch``.
 
-Per back end the pass keeps every :class:`UpdateReport`, an :class:`Estimate` after updates
-(at most one per ``record_period_s``), the final estimate and trajectory, its diagnostics
-(:class:`Diagnostics`) and the wall time spent in its calls; the front end's time is kept apart.
-An exception inside one back end is caught and recorded (name, error, stamp) and that back end
-is dropped; the others go on.  The exception is an update the back end refuses with a
-:class:`TwinslamError` (which, by the project's contract, leaves it unchanged): it goes on
-without that update, is counted and noted, and is dropped only after ``max_rejected_updates``
-such refusals.  An interrupt (Ctrl-C) ends the pass early and keeps what was estimated so far.
+Per back end the pass keeps every :class:`UpdateReport`, an :class:`Estimate` after updates (at
+most one per ``record_period_s``; after a prediction instead when no update came for that long,
+so that the online estimates cover stretches without observations), the final estimate and
+trajectory, its diagnostics (:class:`Diagnostics`) and the wall time spent in its calls; the
+front end's time is kept apart. An exception inside one back end is caught and recorded (name,
+error, stamp) and that back end is dropped; the others go on. The exception is an update the
+back end refuses with a :class:`TwinslamError` (which, by the project's contract, leaves it
+unchanged): it goes on without that update, is counted and noted, and is dropped only after
+``max_rejected_updates`` such refusals. An interrupt (Ctrl-C) ends the pass early and keeps what
+was estimated so far.
 
 Shared association is explicit wiring: ``association_from = {"graph": "ekf"}`` hands the graph
 the EKF's decisions of the same observations, which separates back-end differences from
@@ -87,6 +89,7 @@ class _Slot:
         self.error_stamp_ns: int | None = None
         self.rejected: list[tuple[int, str]] = []
         self.last_record_ns: int | None = None
+        self.last_update_ns: int | None = None
         #: the back end whose decisions this one consumes (shared association), if any
         self.association_source: _Slot | None = None
         self.last_report: UpdateReport | None = None
@@ -281,7 +284,27 @@ class _Pass:
                 slot.backend.predict(step)
             except Exception as exc:
                 slot.fail(exc, step.stamp_ns)
+                slot.runtime_s += time.perf_counter() - t0
+                continue
             slot.runtime_s += time.perf_counter() - t0
+            # in a stretch without updates the estimate is kept from the prediction
+            quiet = (
+                slot.last_update_ns is None or step.stamp_ns - slot.last_update_ns >= self.record_ns
+            )
+            if quiet and self._due(slot, step.stamp_ns):
+                self._record(slot, step.stamp_ns)
+
+    def _due(self, slot: _Slot, stamp_ns: int) -> bool:
+        return slot.last_record_ns is None or stamp_ns - slot.last_record_ns >= self.record_ns
+
+    def _record(self, slot: _Slot, stamp_ns: int) -> None:
+        t1 = time.perf_counter()
+        try:
+            slot.online.append(slot.backend.estimate())
+        except Exception as exc:
+            slot.fail(exc, stamp_ns)
+        slot.query_s += time.perf_counter() - t1
+        slot.last_record_ns = stamp_ns
 
     def update(self, obs: Observations) -> None:
         self.updates += 1
@@ -307,14 +330,9 @@ class _Pass:
             slot.reports.append(report)
             slot.last_report = report
             slot.score(obs, report)
-            if slot.last_record_ns is None or obs.stamp_ns - slot.last_record_ns >= self.record_ns:
-                t1 = time.perf_counter()
-                try:
-                    slot.online.append(slot.backend.estimate())
-                except Exception as exc:
-                    slot.fail(exc, obs.stamp_ns)
-                slot.query_s += time.perf_counter() - t1
-                slot.last_record_ns = obs.stamp_ns
+            slot.last_update_ns = obs.stamp_ns
+            if self._due(slot, obs.stamp_ns):
+                self._record(slot, obs.stamp_ns)
 
     def headings(self, stamp_ns: int, walls: tuple[LineSegment, ...]) -> None:
         for slot in self.slots:
@@ -477,4 +495,3 @@ def run(
         start_ns=recording.start_ns,
         true_features=recording.true_features,
     )
-

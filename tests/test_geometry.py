@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from twinslam.compare.geometry import CHI2_95_2DOF, chi2_2dof, ellipse_points
-from twinslam.compare.metrics import Alignment
 from twinslam.compare.report import evaluate
 from twinslam.compare.report_figures import errors_figure, wrapped_for_plot
 from twinslam.compare.runner import EstimatorRun, RunResult
@@ -92,7 +91,7 @@ def _spinning_odometry() -> RunResult:
 def test_the_plotted_heading_error_stays_within_minus_pi_pi() -> None:
     import matplotlib.pyplot as plt
 
-    fig = errors_figure(evaluate(_spinning_odometry(), alignment=Alignment.NONE))
+    fig = errors_figure(evaluate(_spinning_odometry()))
     assert fig is not None
     heading_ax = fig.axes[2]
     assert heading_ax.get_ylabel() == "heading error [rad]"
