@@ -340,6 +340,29 @@ def _drift_lines(evaluation: Evaluation) -> list[str]:
     return lines
 
 
+def _noise_lines(evaluation: Evaluation) -> list[str]:
+    """Per back end and landmark kind: the noise its innovations show against the configured."""
+    from twinslam.compare.evaluation import LABELS
+
+    lines = []
+    for name, e in evaluation.estimators.items():
+        if e.run is None:
+            continue
+        for kind, n in e.run.innovation_noise.items():
+
+            def std(v: float | None, spec: str) -> str:
+                return "-" if v is None else format(v, spec)
+
+            lines.append(
+                f"noise from innovations: {LABELS.get(name, name)}, {kind} ({n['matches']} "
+                f"matches): range σ {std(n['range_std_m'], '.4f')} m (configured "
+                f"{n['configured_range_std_m']:.4f}), bearing σ "
+                f"{std(n['bearing_std_rad'], '.4f')} rad (configured "
+                f"{n['configured_bearing_std_rad']:.4f})"
+            )
+    return lines
+
+
 def _run_one(config: RunConfig, out: Path, a: argparse.Namespace) -> Evaluation:
     from twinslam.compare.results import execute
 
@@ -357,7 +380,7 @@ def _run_one(config: RunConfig, out: Path, a: argparse.Namespace) -> Evaluation:
         print(f"ekf linearisation: {linearisation} (ekf.jacobians)")
     for line in unexplained(evaluation):
         print(line)
-    for line in _drift_lines(evaluation):
+    for line in _drift_lines(evaluation) + _noise_lines(evaluation):
         print(line)
     for name, error in evaluation.run.failures.items():
         print(f"twinslam: {name} failed and was dropped: {_shorten(error)}", file=sys.stderr)

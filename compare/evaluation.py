@@ -206,6 +206,12 @@ def _estimator_dict(e: EstimatorEvaluation, start_ns: int) -> dict[str, Any]:
             else {}
         ),
         "drift": e.drift.as_dict() if e.drift is not None else None,
+        # measurement noise as the innovations show it, beside the configured noise
+        "innovation_noise": (
+            {k: dict(v) for k, v in e.run.innovation_noise.items()}
+            if e.run is not None and e.run.innovation_noise
+            else None
+        ),
         "runtime_s": e.run.runtime_s if e.run is not None else None,
         "query_s": e.run.query_s if e.run is not None else None,
         "error": e.error,

@@ -48,6 +48,9 @@ class EstimatorRun:
     unmatched: tuple[tuple[int, int, int], ...] = ()
     #: what the back end counted (:class:`Diagnostics`), empty for one that counts nothing
     diagnostics: Mapping[str, float] = field(default_factory=dict)
+    #: measurement noise fitted from the matched innovations beside the configured one, per
+    #: landmark kind (:mod:`twinslam.compare.innovation_noise`)
+    innovation_noise: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:

@@ -38,6 +38,7 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
+from twinslam.compare.innovation_noise import InnovationNoise
 from twinslam.compare.outcome import EstimatorRun, RunResult
 from twinslam.frontend.backend import Backend, Diagnostics, HeadingUpdates, Smoother
 from twinslam.frontend.errors import BrokenError, ConfigError, TwinslamError
@@ -83,6 +84,7 @@ class _Slot:
         self.name = backend.name
         self.reports: list[UpdateReport] = []
         self.online: list[Estimate] = []
+        self.innovation_noise = InnovationNoise()
         self.runtime_s = 0.0
         self.query_s = 0.0
         self.error: str | None = None
@@ -176,6 +178,7 @@ class _Slot:
             error_stamp_ns=self.error_stamp_ns,
             rejected_updates=tuple(self.rejected),
             headings=tuple(self.headings),
+            innovation_noise=self.innovation_noise.summary(),
             associations=tuple(self.associations),
             diagnostics=diagnostics,
         )
@@ -330,6 +333,7 @@ class _Pass:
             slot.reports.append(report)
             slot.last_report = report
             slot.score(obs, report)
+            slot.innovation_noise.add(obs, report)
             slot.last_update_ns = obs.stamp_ns
             if self._due(slot, obs.stamp_ns):
                 self._record(slot, obs.stamp_ns)
