@@ -3,6 +3,7 @@ seen again after a gap (where drift is corrected), and what the estimators did n
 
 - **Unmodelled events**: the recording's metadata ``events`` (the simulator's slip patches,
   bumps, kidnaps and collisions, :mod:`twinslam.sim.events`), as :class:`Marker` spans.
+- **First sightings**: per estimator, the times it created a landmark.
 - **Re-sightings**: per estimator, each time a landmark is matched again after at least
   ``metrics.resighting_gap_s`` without a match of it (a return to mapped ground: the loop
   closures of a landmark map), from its update reports
@@ -19,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twinslam.compare.drift_table import resightings
+from twinslam.compare.drift_table import first_sightings, resightings
 from twinslam.compare.evaluation import EstimatorEvaluation, Evaluation
 from twinslam.frontend.types import Decision
 
@@ -115,7 +116,8 @@ def unexplained(evaluation: Evaluation) -> list[str]:
 
 def mark(ax: object, evaluation: Evaluation, *, resighted_by: str | None = None) -> None:
     """Draw the events (red spans and lines) and, for ``resighted_by``'s reports, the
-    re-sightings (grey dotted lines) on a matplotlib axis whose x is time [s] from the start."""
+    re-sightings (grey dotted lines) and first sightings (green dotted lines) on a matplotlib
+    axis whose x is time [s] from the start."""
     from typing import Any
 
     axis: Any = ax
@@ -132,3 +134,5 @@ def mark(ax: object, evaluation: Evaluation, *, resighted_by: str | None = None)
     gap_s = evaluation.config.resighting_gap_s
     for t, _ in resightings(e.run.reports, evaluation.time_origin_ns, gap_s):
         axis.axvline(t, color="0.4", lw=0.6, ls=":")
+    for t in sorted({t for t, _ in first_sightings(e.run.reports, evaluation.time_origin_ns)}):
+        axis.axvline(t, color="tab:green", lw=0.6, ls=(0, (1, 3)), alpha=0.7)

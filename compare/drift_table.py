@@ -133,6 +133,16 @@ def resightings(
     return out
 
 
+def first_sightings(reports: Sequence[UpdateReport], start_ns: int) -> list[tuple[float, int]]:
+    """``(time [s], landmark id)`` of each landmark's creation (its first sighting)."""
+    return [
+        ((r.stamp_ns - start_ns) / NS_PER_S, int(o.landmark_id))
+        for r in reports
+        for o in r.outcomes
+        if o.decision is Decision.NEW and o.landmark_id is not None
+    ]
+
+
 def _matched_times(reports: Sequence[UpdateReport], start_ns: int) -> list[float]:
     return [
         (r.stamp_ns - start_ns) / NS_PER_S
@@ -197,4 +207,4 @@ def drift_table(
     return DriftTable(tuple(stretches), tuple(closures))
 
 
-__all__ = ["Closure", "DriftTable", "Stretch", "drift_table", "resightings"]
+__all__ = ["Closure", "DriftTable", "Stretch", "drift_table", "first_sightings", "resightings"]

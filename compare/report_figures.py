@@ -237,7 +237,7 @@ def errors_figure(evaluation: Evaluation) -> Any | None:
         axes[0, 1].set_title(f"SLAM back ends only (zoom), ±3σ bands, {align}")
     fig.text(0.01, 0.005, "red: unmodelled events of the recording (dashed: an instant); grey "
              f"dotted: a landmark matched again after {evaluation.config.resighting_gap_s:g} s "
-             "without "
+             "without, green dotted: a landmark seen for the first time "
              f"(by the {LABELS.get(_resighting_source(slam) or '', 'SLAM')})", fontsize=7)
     return fig
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from twinslam.compare.drift_table import drift_table, resightings
+from twinslam.compare.drift_table import drift_table, first_sightings, resightings
 from twinslam.compare.metrics import Alignment, TrajectoryErrors
 from twinslam.frontend.types import Decision, ObservationOutcome, UpdateReport
 
@@ -34,6 +34,16 @@ def test_a_landmark_matched_after_the_gap_is_a_resighting_and_a_rejection_is_not
     ]
     assert resightings(reports, start_ns=0, gap_s=10.0) == [(14.0, 2), (17.0, 1)]
     assert resightings(reports, start_ns=2 * S, gap_s=13.0) == [(12.0, 2)]
+
+
+def test_first_sightings_are_the_creations() -> None:
+    reports = [
+        _report(1.0, 4, decision=Decision.NEW),
+        _report(2.0, 4),
+        _report(3.0, 5, 4, decision=Decision.NEW),
+        _report(4.0, 6, decision=Decision.REJECTED),
+    ]
+    assert first_sightings(reports, start_ns=S) == [(0.0, 4), (2.0, 5), (2.0, 4)]
 
 
 def _online(times: np.ndarray, error: np.ndarray, nees: np.ndarray) -> TrajectoryErrors:
