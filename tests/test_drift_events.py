@@ -109,6 +109,7 @@ def test_short_gaps_are_not_stretches_and_dead_reckoning_has_no_drift_table() ->
 
 def test_a_drift_world_run_tabulates_its_landmark_free_stretches(tmp_path: Path) -> None:
     from twinslam.compare.config import config_from_mapping
+    from twinslam.compare.report_html import write_html
     from twinslam.compare.results import execute
 
     config = config_from_mapping(
@@ -134,3 +135,5 @@ def test_a_drift_world_run_tabulates_its_landmark_free_stretches(tmp_path: Path)
         online = evaluation.estimators[name].online
         assert online is not None
         assert np.max(np.diff(online.stamps_s)) < 2.0
+    html = write_html(evaluation, tmp_path, []).read_text()
+    assert "<h2>Drift: landmark-free stretches" in html
