@@ -74,6 +74,13 @@ class EkfConfig:
       iterated update relinearises at the current iterate, which would give back the
       information about the unobservable directions that FEJ and OC withhold.
     - ``close_ratio``: the threshold of that rule on ``lambda_max(S^-1 C2)``.
+    - ``merge_gate_d2``: after every update the filter looks for landmarks it mapped twice
+      (:mod:`twinslam.ekf.merging`): two landmarks of one kind that no frame observed together
+      and whose difference passes ``d2 < merge_gate_d2`` against its joint covariance
+      (chi-square, 2 dof) are merged by a constraint update, and the later one leaves the
+      state.  ``None``: off.  Only with an unknown-association policy (known ids never map a
+      landmark twice).  The test and its pre-filter:
+      :mod:`twinslam.frontend.association.duplicates`.
     """
 
     landmark_init: Literal["inverse", "placeholder"] = "inverse"
@@ -89,6 +96,7 @@ class EkfConfig:
     ambiguous_max_extent_m: float = math.inf
     close_iterations: int = 1
     close_ratio: float = 0.05
+    merge_gate_d2: float | None = 13.8
 
     def __post_init__(self) -> None:
         require_choice("ekf", "landmark_init", self.landmark_init, ("inverse", "placeholder"))
@@ -101,6 +109,8 @@ class EkfConfig:
         )
         require_positive("ekf", allow_inf=True, ambiguous_max_extent_m=self.ambiguous_max_extent_m)
         require_nonnegative("ekf", ambiguous_radius_m=self.ambiguous_radius_m)
+        if self.merge_gate_d2 is not None:
+            require_positive("ekf", merge_gate_d2=self.merge_gate_d2)
         for name in ("initial_capacity", "iterations", "close_iterations"):
             value = getattr(self, name)
             if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):

@@ -214,6 +214,22 @@ class StateGaussian:
         self._p[n : n + 2, n : n + 2] = cov
         self._m += 1
 
+    def remove_landmark(self, j: int) -> None:
+        """Take landmark ``j`` (state entries ``3 + 2j, 4 + 2j``) out of the mean and the
+        covariance: the marginal of the rest, which for a Gaussian is the rest of its rows and
+        columns.  The entries after it move up two places (O(n^2)); the lower triangle stays a
+        lower triangle because the order of the kept entries is kept."""
+        if not 0 <= j < self._m:
+            raise IndexError(f"landmark {j} outside 0..{self._m - 1}")
+        n = self.dim
+        keep = np.delete(np.arange(n), [3 + 2 * j, 4 + 2 * j])
+        self._x[: n - 2] = self._x[keep]
+        self._p[: n - 2, : n - 2] = self._p[np.ix_(keep, keep)]
+        self._x[n - 2 : n] = 0.0
+        self._p[n - 2 : n, :n] = 0.0
+        self._p[:n, n - 2 : n] = 0.0
+        self._m -= 1
+
     def snapshot(self) -> tuple[FloatArray, FloatArray]:
         """Copies of the mean and of the stored covariance (only its lower triangle is
         meaningful), for :meth:`restore`."""

@@ -82,6 +82,10 @@ class Linearisation(Protocol):
         the textbook ones at ``pose``: the same Jacobians the update will use."""
         ...
 
+    def remove(self, j: int) -> None:
+        """Forget landmark ``j`` (taken out of the state); the later ones move up one place."""
+        ...
+
 
 class CurrentEstimate:
     """The textbook EKF: every Jacobian at the latest estimate."""
@@ -101,6 +105,9 @@ class CurrentEstimate:
         self, pose: FloatArray, h_r: FloatArray, h_m: FloatArray
     ) -> tuple[FloatArray, FloatArray]:
         return h_r, h_m
+
+    def remove(self, j: int) -> None:
+        return None
 
 
 class FirstEstimates:
@@ -147,6 +154,10 @@ class FirstEstimates:
         lin = np.array([self._lin_xy[0], self._lin_xy[1], pose[2]])
         _, h_r, h_m = models.observe_many(lin, self._first[: self._m])
         return h_r, h_m
+
+    def remove(self, j: int) -> None:
+        self._first[j : self._m - 1] = self._first[j + 1 : self._m].copy()
+        self._m -= 1
 
     def _record(self, mean: FloatArray) -> None:
         if self._m == len(self._first):

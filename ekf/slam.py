@@ -49,9 +49,11 @@ from twinslam.ekf.covariance import StateGaussian, check_pose_covariance
 from twinslam.ekf.errors import EkfError, EkfInputError
 from twinslam.ekf.iterated import IteratedUpdate
 from twinslam.ekf.linearisation import make_linearisation
+from twinslam.ekf.merging import DuplicateMerger
 from twinslam.ekf.mixture import AmbiguousUpdate, MixtureUpdate, RejectAmbiguous
 from twinslam.frontend.association import AssociationPolicy, LandmarkBelief
 from twinslam.frontend.association.belief import LandmarkKinds
+from twinslam.frontend.association.duplicates import merge_diagnostics
 from twinslam.frontend.backend import diagnostics_of
 from twinslam.frontend.checks import require_finite, require_positive
 from twinslam.frontend.lines import HeadingObservation
@@ -141,6 +143,12 @@ class EkfSlam:
             if cfg.ambiguous == "mixture" and policy.name != "known"
             else RejectAmbiguous()
         )
+        # landmarks mapped twice: merged after each update (ekf/merging.py)
+        self._merger = (
+            DuplicateMerger(self._state, cfg.merge_gate_d2)
+            if cfg.merge_gate_d2 is not None and policy.name != "known"
+            else None
+        )
         self._ids: list[int] = []
         self._index_of: dict[int, int] = {}
         self._kinds = LandmarkKinds()
@@ -171,6 +179,7 @@ class EkfSlam:
             **self._ambiguous.diagnostics(),
             **diagnostics_of(self._matched),
             **diagnostics_of(self._policy),
+            **(merge_diagnostics(self._merger.merges) if self._merger is not None else {}),
         }
 
     @property
@@ -334,6 +343,8 @@ class EkfSlam:
         if prior is not None:
             self._ambiguous.resolve(obs, outcomes, prior)
         outcomes.sort(key=lambda o: o.index)
+        if self._merger is not None:
+            self._merge_duplicates(obs.stamp_ns, outcomes)
 
         self._stamp_ns = obs.stamp_ns
         self._version += 1
@@ -504,6 +515,19 @@ class EkfSlam:
             return ObservationOutcome(i, Decision.NEW, landmark_id)
         y, s, d2 = self._correct(j, obs, i)
         return ObservationOutcome(i, Decision.NEW, landmark_id, y, s, d2)
+
+    def _merge_duplicates(self, stamp_ns: int, outcomes: Sequence[ObservationOutcome]) -> None:
+        """Record the frame's landmarks, merge the map's duplicates (:mod:`twinslam.ekf.merging`)
+        and drop the removed landmarks' ids."""
+        assert self._merger is not None
+        self._merger.observed(
+            o.landmark_id for o in outcomes
+            if o.decision is not Decision.REJECTED and o.landmark_id is not None
+        )
+        for j in self._merger.merge(stamp_ns, self._ids, self._kinds.of(self._ids)):
+            del self._ids[j]
+            self._lin.remove(j)
+            self._index_of = {lid: k for k, lid in enumerate(self._ids)}
 
     # ----------------------------------------------------------------------------------------
     # bookkeeping

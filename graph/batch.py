@@ -160,9 +160,11 @@ def smooth(
     record: HeldRecord,
     landmark_ids: Sequence[int],
     factor: FactorMaker,
+    active: Sequence[int] | None = None,
 ) -> Smoothed:
     """Solve ``graph`` from ``start`` and run the module docstring's steps on a copy; GTSAM's
-    ``RuntimeError`` is left to the caller.  ``landmark_ids[j]`` is the id of ``L(j)``."""
+    ``RuntimeError`` is left to the caller.  ``landmark_ids[j]`` is the id of ``L(j)``; held
+    observations are offered to the landmarks ``active`` (default: all)."""
     calibrate = config.batch_range_scale_std > 0
     kept = graph.size()
     params = lm_params(config)
@@ -187,7 +189,7 @@ def smooth(
     )
     held = list(record.held)
     claimed = {frame: set(js) for frame, js in record.claimed.items()}
-    landmarks = list(range(len(landmark_ids)))
+    landmarks = list(range(len(landmark_ids))) if active is None else list(active)
     unmatched: list[tuple[int, int, int]] = []
     if record.matches:
         matches = [(o, j) for o, j, _ in record.matches]

@@ -75,10 +75,12 @@ def candidate_belief(
     wanted_ids: Collection[int],
     obs: Observations | None = None,
     pre_gate: PreGate | None = None,
+    merged: Collection[int] = (),
 ) -> LandmarkBelief:
     """The belief at ``pose`` (the last keyframe ``last_key`` followed by ``pending``) over
     the landmarks ``L(j)`` whose id ``landmark_ids[j]`` is in ``wanted_ids`` or, with ``obs``
-    and ``pre_gate``, that pass the pre-gate (module docstring)."""
+    and ``pre_gate``, that pass the pre-gate (module docstring); never the indices ``merged``
+    (copies merged into another landmark, :mod:`twinslam.graph.merging`)."""
     m = len(landmark_ids)
     positions = np.zeros((m, 2))
     for j in range(m):
@@ -88,6 +90,8 @@ def candidate_belief(
         pts = pose.apply(obs.points())
         dist = np.linalg.norm(positions[:, None, :] - pts[None, :, :], axis=2).min(axis=1)
         mask |= dist <= pre_gate.radius(isam, last_key, pending, obs)
+    if merged:
+        mask[list(merged)] = False
     cand = np.flatnonzero(mask)
     k = len(cand)
     ids = np.array([landmark_ids[int(j)] for j in cand], dtype=np.int64)

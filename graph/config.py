@@ -52,6 +52,12 @@ class GraphConfig:
       does not fit its own landmark best by the margin (within the gate) is taken out and
       held with the rejected ones, which the placement then offers to every landmark
       (:mod:`twinslam.graph.reassociation`, "Matches judged again").
+    - ``merge_gate_d2``: after every update the graph looks for landmarks it mapped twice
+      (:mod:`twinslam.graph.merging`): two landmarks of one kind that no frame observed
+      together and whose difference passes ``d2 < merge_gate_d2`` against its joint marginal
+      covariance (chi-square, 2 dof) are merged by an equality factor, and the later one leaves
+      the map.  ``None``: off.  Only where the graph associates itself with a policy other than
+      ``known``.  The test and its pre-filter: :mod:`twinslam.frontend.association.duplicates`.
     """
 
     keyframe_distance_m: float = 0.2
@@ -72,6 +78,7 @@ class GraphConfig:
     batch_reassociation_margin_d2: float = 4.0
     batch_reassociation_rounds: int = 1
     batch_recheck_matches: bool = False
+    merge_gate_d2: float | None = 13.8
 
     def __post_init__(self) -> None:
         require_positive(
@@ -108,3 +115,5 @@ class GraphConfig:
             "GraphConfig", "robust_kernel", self.robust_kernel, ("none", "huber", "cauchy")
         )
         require_choice("GraphConfig", "factorization", self.factorization, ("qr", "cholesky"))
+        if self.merge_gate_d2 is not None:
+            require_positive("GraphConfig", merge_gate_d2=self.merge_gate_d2)

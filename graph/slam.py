@@ -46,6 +46,7 @@ from gtsam.symbol_shorthand import L, X
 
 from twinslam.frontend.association import Association, AssociationPolicy, LandmarkBelief
 from twinslam.frontend.association.belief import LandmarkKinds
+from twinslam.frontend.association.duplicates import merge_diagnostics
 from twinslam.frontend.backend import diagnostics_of
 from twinslam.frontend.checks import check_covariance, require_finite, require_positive
 from twinslam.frontend.lines import HeadingObservation
@@ -72,6 +73,7 @@ from twinslam.graph.errors import (
 )
 from twinslam.graph.isam import KeptIsam2
 from twinslam.graph.keyframes import KeyframePolicy, PendingOdometry, check_step
+from twinslam.graph.merging import GraphMerger
 from twinslam.graph.noise import (
     floor_covariance,
     from_gtsam,
@@ -133,6 +135,12 @@ class GraphSlam:
         self._landmark_ids: list[int] = []  # L(j) holds landmark id _landmark_ids[j]
         self._landmark_index: dict[int, int] = {}
         self._kinds = LandmarkKinds()
+        # landmarks mapped twice: merged after each update (graph/merging.py)
+        self._merger = (
+            GraphMerger(self.config.merge_gate_d2)
+            if self.config.merge_gate_d2 is not None and policy.name != "known"
+            else None
+        )
         self._record = HeldRecord()  # what the batch smoother revisits
         self._version = 0
         self._estimate_cache: tuple[int, Estimate] | None = None
@@ -260,6 +268,9 @@ class GraphSlam:
                 obs, outcomes, pose_key, self._landmark_index,
                 recheck if self.config.batch_recheck_matches else (),
             )
+        if self._merger is not None and associations is None:
+            assert belief is not None
+            self._merge_duplicates(obs.stamp_ns, outcomes, belief)
         self._advance_to(obs.stamp_ns)
         return UpdateReport(obs.stamp_ns, tuple(outcomes))
 
@@ -335,7 +346,7 @@ class GraphSlam:
         try:
             s = smooth(
                 self.config, self._kept.graph, self._isam.calculateEstimate(), self._record,
-                self._landmark_ids, self._factor,
+                self._landmark_ids, self._factor, self._active(),
             )
         except RuntimeError as exc:
             message = describe_gtsam_error(exc, dict(enumerate(self._landmark_ids)))
@@ -380,12 +391,14 @@ class GraphSlam:
         return len(self._stamps)
 
     def diagnostics(self) -> dict[str, float]:
-        """The association policy's own counts (e.g. the joint searches cut short)."""
-        return diagnostics_of(self._policy)
+        """The association policy's own counts (e.g. the joint searches cut short) and the
+        merges of duplicate landmarks (:func:`merge_diagnostics`)."""
+        merges = merge_diagnostics(self._merger.merges) if self._merger is not None else {}
+        return {**diagnostics_of(self._policy), **merges}
 
     @property
     def landmark_count(self) -> int:
-        return len(self._landmark_ids)
+        return len(self._active())
 
     def factor_graph(self) -> gtsam.NonlinearFactorGraph:
         """A copy of every factor given to iSAM2 (prior, odometry, landmarks), in order."""
@@ -431,7 +444,48 @@ class GraphSlam:
         return self._kinds.label(candidate_belief(
             self._isam, self._landmark_ids, self._last_key(), self._pending, pose, wanted_ids,
             obs, self._pre_gate if obs is not None else None,
+            self._merger.merged if self._merger is not None else (),
         ))
+
+    def _active(self) -> list[int]:
+        """Indices ``j`` of the landmarks ``L(j)`` in the map (not merged into another)."""
+        n = len(self._landmark_ids)
+        return self._merger.active(n) if self._merger is not None else list(range(n))
+
+    def _merge_duplicates(
+        self, stamp_ns: int, outcomes: Sequence[ObservationOutcome], belief: LandmarkBelief
+    ) -> None:
+        """Record the frame's landmarks; merge the duplicates among the landmarks near it (its
+        belief's candidates and what it observed) by equality factors
+        (:mod:`twinslam.graph.merging`).  A merge iSAM2 refuses is logged and not made."""
+        merger = self._merger
+        assert merger is not None
+        seen = [
+            o.landmark_id for o in outcomes
+            if o.decision is not Decision.REJECTED and o.landmark_id is not None
+        ]
+        merger.observed(seen)
+        index = self._landmark_index
+        near = {index[int(i)] for i in belief.landmark_ids} | {index[i] for i in seen}
+        pairs = merger.pairs(
+            self._isam, self._landmark_ids, self._kinds.of(self._landmark_ids), near
+        )
+        if not pairs:
+            return
+        graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+        for kept, removed, _ in pairs:
+            graph.add(merger.factor(kept, removed))
+        try:
+            self._solve(graph, values)
+        except GraphSolveError as exc:
+            log.warning("merging landmarks %s failed: %s", pairs, exc)
+            return
+        self._commit(graph, values)
+        self._latest = from_gtsam(self._isam.calculateEstimatePose2(self._last_key()))
+        for kept, removed, d2 in pairs:
+            merger.commit(stamp_ns, self._landmark_ids, kept, removed, d2)
+            del self._landmark_index[self._landmark_ids[removed]]
+        self._version += 1
 
     def _holds(self, associations: Sequence[Association] | None) -> bool:
         """Whether rejected observations are kept for the batch re-association."""
@@ -566,7 +620,12 @@ class GraphSlam:
     def _landmarks(
         self, position: Callable[[int], FloatArray], covariance: Callable[[int], FloatArray]
     ) -> tuple[IntArray, FloatArray, FloatArray]:
-        return read_landmarks(self._landmark_ids, position, covariance)
+        active = self._active()
+        return read_landmarks(
+            [self._landmark_ids[j] for j in active],
+            lambda k: position(active[k]),
+            lambda k: covariance(active[k]),
+        )
 
     def _trajectory_from(
         self, values: gtsam.Values, covariance: Callable[[int], FloatArray]
