@@ -176,7 +176,9 @@ def test_co_observations_follow_a_merge() -> None:
     co.add([1, 2])
     co.add([3, 4])
     co.merge(kept=1, removed=3)  # 3 was 1: what 3 was seen with, 1 was seen with
-    assert co.together(1, 4) and co.together(4, 1) and co.together(1, 2)
+    assert co.together(1, 4)
+    assert co.together(4, 1)
+    assert co.together(1, 2)
     assert not co.together(3, 4)
 
 
@@ -187,7 +189,7 @@ def test_constraint_update_is_the_kalman_update() -> None:
     p = a @ a.T + 0.1 * np.eye(9)
     x = rng.normal(size=9)
     st = StateGaussian(x[:3], p[:3, :3], capacity=4, growth_factor=2.0)
-    for j in range(3):
+    for _j in range(3):
         n = st.dim
         st.append_landmark(x[n : n + 2], p[n : n + 2, :n], p[n : n + 2, n : n + 2])
     h = np.zeros((2, 9))
@@ -220,7 +222,10 @@ def _sim_run(merge: float | None) -> tuple[int, int, dict[str, float], dict[str,
     })
     ev = evaluate(run_config(config, progress=False))
     e, g = ev.estimators["ekf"], ev.estimators["graph"]
-    assert e.map is not None and g.map is not None and e.run is not None and g.run is not None
+    assert e.map is not None
+    assert g.map is not None
+    assert e.run is not None
+    assert g.run is not None
     return e.map.duplicates, g.map.duplicates, dict(e.run.diagnostics), dict(g.run.diagnostics)
 
 
@@ -228,7 +233,9 @@ def test_simulated_duplicates_are_merged() -> None:
     """``nearest`` with a gate tighter than the drift maps cylinders twice; merging finds the
     copies (a short run of the ``basic`` world, fake sensor)."""
     dup_e, dup_g, _, _ = _sim_run(None)
-    assert dup_e > 0 and dup_g > 0
+    assert dup_e > 0
+    assert dup_g > 0
     dup_e, dup_g, diag_e, diag_g = _sim_run(13.8)
     assert (dup_e, dup_g) == (0, 0)
-    assert diag_e["merges"] > 0 and diag_g["merges"] > 0
+    assert diag_e["merges"] > 0
+    assert diag_g["merges"] > 0
