@@ -20,6 +20,12 @@ Targets (issue "drift and loop closure", known association): EKF NEES median ins
 band of chi-square(3) and mean <= 10; EKF ATE <= 2x the graph's.  Each is judged per pass and
 printed as pass/fail, against the graph's ATE both as revised and as online.
 
+Targets of the lidar + jcbb passes (loop closure under unknown association): duplicates 0 and
+spurious landmarks 0 in both back ends, and the graph's ATE <= 1.2x its ATE with known
+association on the same world and seed (the fake-sensor pass, so only with ``--lidar``).  The
+merges of landmarks mapped twice (``ekf.merge_gate_d2``, ``graph.merge_gate_d2``) are printed
+per back end (``mrg e/g``).
+
 Parameters of the defaults were chosen on seeds 0 and 1; judge on seeds 2-6 (the default).
 ``--set`` changes one option of every run (a dotted path of the run configuration, a YAML
 value), to compare variants.
@@ -43,6 +49,7 @@ from twinslam.compare.runner import run_config
 WORLDS = ("sparse_hall", "figure_eight")
 MEAN_NEES_MAX = 10.0
 ATE_RATIO_MAX = 2.0
+KNOWN_ATE_RATIO_MAX = 1.2
 
 
 @dataclass(frozen=True)
@@ -107,6 +114,7 @@ def one(world: str, seed: int, sensor: str, sets: list[str]) -> Row:
             "landmarks": e.map.estimated if e.map else None,
             "duplicates": e.map.duplicates if e.map else None,
             "spurious": e.map.spurious if e.map else None,
+            "merges": int(diag.get("merges", 0)),
         }
     return Row(world, seed, sensor, out)
 
@@ -133,6 +141,21 @@ def judge(row: Row) -> dict[str, bool] | None:
     }
 
 
+def judge_unknown(row: Row, known: Row | None) -> dict[str, bool] | None:
+    """The targets of a lidar + jcbb pass, ``known`` the same world and seed with known
+    association (``None``: the ATE target is not judged)."""
+    ekf, graph = row.values["ekf"], row.values["graph"]
+    if "error" in ekf or "error" in graph:
+        return None
+    out = {
+        "dup": ekf["duplicates"] == 0 and graph["duplicates"] == 0,
+        "spur": ekf["spurious"] == 0 and graph["spurious"] == 0,
+    }
+    if known is not None and "error" not in known.values["graph"]:
+        out["ate_known"] = graph["ate"] <= KNOWN_ATE_RATIO_MAX * known.values["graph"]["ate"]
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--worlds", nargs="+", default=list(WORLDS))
@@ -156,10 +179,15 @@ def main(argv: list[str] | None = None) -> int:
     header = (f"{'world':<14}{'seed':>5} {'sensor':<6}"
               f"{'ekf ATE':>9}{'graph ATE':>10}{'g online':>9}"
               f"{'ekf NEES mean/med':>19}{'graph NEES mean/med':>21}"
-              f"{'rej e/g':>9}{'iter':>6}{'lm e/g':>8}{'dup e/g':>8}{'spur e/g':>9}  targets")
+              f"{'rej e/g':>9}{'iter':>6}{'lm e/g':>8}{'dup e/g':>8}{'spur e/g':>9}{'mrg e/g':>9}  targets")
+    print(f"targets (lidar + jcbb): duplicates 0 and spurious 0 in both back ends; graph ATE <= "
+          f"{KNOWN_ATE_RATIO_MAX:g}x its known-association ATE (the fake-sensor pass)")
     print(header)
     passed: dict[str, int] = {}
     judged = 0
+    known_rows = {(r.world, r.seed): r for r in rows if r.sensor == "fake"}
+    passed_u: dict[str, int] = {}
+    judged_u = 0
     for row in rows:
         e, g = row.values["ekf"], row.values["graph"]
         if "error" in e or "error" in g:
@@ -174,6 +202,16 @@ def main(argv: list[str] | None = None) -> int:
             for k, v in marks.items():
                 passed[k] = passed.get(k, 0) + int(v)
             verdict = " ".join(f"{k}:{'pass' if v else 'FAIL'}" for k, v in marks.items())
+        else:
+            known = known_rows.get((row.world, row.seed))
+            marks_u = judge_unknown(row, known)
+            assert marks_u is not None
+            judged_u += 1
+            for k, v in marks_u.items():
+                passed_u[k] = passed_u.get(k, 0) + int(v)
+            verdict = " ".join(f"{k}:{'pass' if v else 'FAIL'}" for k, v in marks_u.items())
+            if known is not None and "error" not in known.values["graph"]:
+                verdict += f" (graph ATE / known {g['ate'] / known.values['graph']['ate']:.2f})"
         print(
             f"{row.world:<14}{row.seed:>5} {row.sensor:<6}"
             f"{_fmt(e['ate']):>9}{_fmt(g['ate']):>10}{_fmt(g['online_ate']):>9}"
@@ -181,11 +219,14 @@ def main(argv: list[str] | None = None) -> int:
             f"{_fmt(g['nees_mean'], '.2f'):>12}/{_fmt(g['nees_median'], '.2f'):<8}"
             f"{e['rejected']:>5}/{g['rejected']:<3}{e['close_iterated']:>6}"
             f"{e['landmarks']:>4}/{g['landmarks']:<3}{e['duplicates']:>4}/{g['duplicates']:<3}"
-            f"{e['spurious']:>5}/{g['spurious']:<3}  {verdict}"
+            f"{e['spurious']:>5}/{g['spurious']:<3}{e['merges']:>5}/{g['merges']:<3}  {verdict}"
         )
     if judged:
         print("passes of the targets over", judged, "known-association runs:",
               ", ".join(f"{k} {v}/{judged}" for k, v in passed.items()))
+    if judged_u:
+        print("passes of the targets over", judged_u, "lidar + jcbb runs:",
+              ", ".join(f"{k} {v}/{judged_u}" for k, v in passed_u.items()))
     return 0
 
 
