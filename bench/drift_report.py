@@ -179,7 +179,8 @@ def main(argv: list[str] | None = None) -> int:
     header = (f"{'world':<14}{'seed':>5} {'sensor':<6}"
               f"{'ekf ATE':>9}{'graph ATE':>10}{'g online':>9}"
               f"{'ekf NEES mean/med':>19}{'graph NEES mean/med':>21}"
-              f"{'rej e/g':>9}{'iter':>6}{'lm e/g':>8}{'dup e/g':>8}{'spur e/g':>9}{'mrg e/g':>9}  targets")
+              f"{'rej e/g':>9}{'iter':>6}{'lm e/g':>8}{'dup e/g':>8}{'spur e/g':>9}"
+              f"{'mrg e/g':>9}  targets")
     print(f"targets (lidar + jcbb): duplicates 0 and spurious 0 in both back ends; graph ATE <= "
           f"{KNOWN_ATE_RATIO_MAX:g}x its known-association ATE (the fake-sensor pass)")
     print(header)
