@@ -465,8 +465,6 @@ class GraphSlam:
             if o.decision is not Decision.REJECTED and o.landmark_id is not None
         ]
         merger.observed(seen)
-        if not seen:  # no landmark factor in this frame: the next frame that has one tests
-            return
         index = self._landmark_index
         near = {index[int(i)] for i in belief.landmark_ids} | {index[i] for i in seen}
         pairs = merger.pairs(
