@@ -7,6 +7,11 @@ base:
   association: {policy: mahalanobis}
   backends: [odometry, ekf, graph]
   batch: false
+  # The simulated robot starts exactly at the world's start pose; a Monte Carlo consistency
+  # test needs the estimators' prior on it to describe that start error (Bar-Shalom, Li &
+  # Kirubarajan 2001, sec. 5.4.2): a wider prior stays in every later covariance along the
+  # unobservable directions (global position and heading) while the errors do not have it.
+  initial_std: [1.0e-6, 1.0e-6, 1.0e-6]
 seeds: {start: 0, stop: 200}
 grid:
   source.world: [landmark_field]

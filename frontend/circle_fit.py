@@ -22,6 +22,9 @@ from twinslam.frontend.types import FloatArray, IntArray
 _EXACT_FIT_RATIO = 1e-12
 #: Gauss-Newton iterations of the fixed-radius refinement (it converges in 3-4 from the start).
 _REFINE_ITERATIONS = 6
+#: Added to the diagonal of a Gauss-Newton system [1/m^2] so that a degenerate cluster gives
+#: no singular solve (negligible beside the information of any real cluster, >= 1e4).
+_RIDGE = 1e-9
 
 
 def empty_float(*shape: int) -> FloatArray:
@@ -116,6 +119,7 @@ def refine_fixed_radius(
     start: FloatArray,
     *,
     half_angle_rad: FloatArray | None = None,
+    tangential_var: FloatArray | None = None,
     iterations: int = _REFINE_ITERATIONS,
 ) -> tuple[FloatArray, FloatArray]:
     """Centres ``(K, 2)`` and radii ``(K,)`` of least-squares circles of a given radius.
@@ -125,7 +129,11 @@ def refine_fixed_radius(
     ``c += (sum u u^T)^-1 sum u_i d_i``.  ``R`` is ``radius_m`` (one for all clusters or one per
     cluster), or, with ``half_angle_rad`` given, ``R = |c| sin(half_angle)`` re-evaluated before
     every step (the radius of a cylinder that subtends ``2 half_angle`` from the origin), so
-    the centre and the width radius converge together.  Written here rather than with
+    the centre and the width radius converge together.  With ``tangential_var`` (per point, the
+    variance of its noise across the circle's normal, :func:`tangential_variances`) each
+    residual is taken less its second-order mean ``tangential_var / (2 R)``
+    (:func:`second_order_offsets`), so that the centre is unbiased to second order in the noise.
+    Written here rather than with
     ``scipy.optimize.least_squares`` so that all clusters of a scan iterate together: one scipy
     call per cluster costs about a millisecond, the whole scan's budget.
     """
@@ -147,6 +155,8 @@ def refine_fixed_radius(
         dist = np.maximum(np.hypot(dx, dy), 1e-12)
         ux, uy = dx / dist, dy / dist
         res = dist - radius[owner]
+        if tangential_var is not None:
+            res = res - second_order_offsets(tangential_var, radius[owner])
         sums = np.add.reduceat(
             np.stack([ux * ux, ux * uy, uy * uy, ux * res, uy * res], axis=1), offsets, axis=0
         )
@@ -159,6 +169,52 @@ def refine_fixed_radius(
     if sin_half is not None:
         radius = np.hypot(c[:, 0], c[:, 1]) * sin_half
     return c, radius
+
+
+def normal_variances(
+    normals: FloatArray,
+    ray_dirs: FloatArray,
+    ranges_m: FloatArray,
+    *,
+    range_std_m: float,
+    beam_angle_std_rad: float,
+) -> FloatArray:
+    """Variance [m^2] of each point's geometric residual under the beam noise model of
+    :func:`center_covariances`: ``range_std^2 (u . b)^2 + (r beam_angle_std)^2 (u . t)^2``."""
+    tang = np.column_stack([-ray_dirs[:, 1], ray_dirs[:, 0]])
+    out: FloatArray = (range_std_m * np.sum(normals * ray_dirs, axis=1)) ** 2 + (
+        ranges_m * beam_angle_std_rad * np.sum(normals * tang, axis=1)
+    ) ** 2
+    return out
+
+
+def tangential_variances(
+    normals: FloatArray,
+    ray_dirs: FloatArray,
+    ranges_m: FloatArray,
+    *,
+    range_std_m: float,
+    beam_angle_std_rad: float,
+) -> FloatArray:
+    """Variance [m^2] of each point's noise across the circle's normal ``u``, under the beam
+    model of :func:`center_covariances`: ``range_std^2 (1 - (u . b)^2) + (r beam_angle_std)^2
+    (u . b)^2``."""
+    along = np.sum(normals * ray_dirs, axis=1) ** 2
+    out: FloatArray = range_std_m**2 * (1.0 - along) + (ranges_m * beam_angle_std_rad) ** 2 * along
+    return out
+
+
+def second_order_offsets(tangential_var: FloatArray, radius_m: FloatArray) -> FloatArray:
+    """Mean [m] of the geometric residual ``|p - c| - R`` of a noisy point of the true circle.
+
+    A point moved by ``e_n`` along the normal and ``e_t`` across it lies at
+    ``sqrt((R + e_n)^2 + e_t^2) ~ R + e_n + e_t^2 / (2 R)`` from the centre, so its residual has
+    the mean ``var(e_t) / (2 R)``: noisy points look outside the circle, and a fit that ignores
+    this moves the centre towards the sensor (or, with a free radius, overestimates ``R`` by
+    ``sigma^2 / (2 R)``: Chernov, *Circular and Linear Regression*, 2010, sec. 6.10).
+    """
+    out: FloatArray = tangential_var / (2.0 * np.maximum(radius_m, 1e-6))
+    return out
 
 
 def center_covariances(
@@ -194,10 +250,9 @@ def center_covariances(
     owner = np.repeat(np.arange(len(sizes)), sizes)
     diff = points - centers[owner]
     u = diff / np.maximum(np.hypot(diff[:, 0], diff[:, 1]), 1e-12)[:, None]
-    tang = np.column_stack([-ray_dirs[:, 1], ray_dirs[:, 0]])
-    var = (range_std_m * np.sum(u * ray_dirs, axis=1)) ** 2 + (
-        ranges_m * beam_angle_std_rad * np.sum(u * tang, axis=1)
-    ) ** 2
+    var = normal_variances(
+        u, ray_dirs, ranges_m, range_std_m=range_std_m, beam_angle_std_rad=beam_angle_std_rad
+    )
     jac = -u if fixed_radius else -np.column_stack([u, np.ones(len(u))])
     outer = jac[:, :, None] * jac[:, None, :]
     jtj = sums(outer, offsets)
@@ -206,3 +261,68 @@ def center_covariances(
     cov = (inv @ meat @ inv)[:, :2, :2]
     out: FloatArray = 0.5 * (cov + np.swapaxes(cov, 1, 2))
     return out
+
+
+def refine_with_radius_prior(
+    points: FloatArray,
+    sizes: IntArray,
+    start: FloatArray,
+    start_radius: FloatArray,
+    point_var: FloatArray,
+    sin_half: FloatArray,
+    prior_var: FloatArray,
+    *,
+    tangential_var: FloatArray | None = None,
+    iterations: int = _REFINE_ITERATIONS,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Centres ``(K, 2)``, radii ``(K,)`` and covariances ``(K, 3, 3)`` of ``(c_x, c_y, R)``
+    fitted to the points with a prior on the radius from the angle the cluster subtends.
+
+    Minimises, per cluster, ``sum_i d_i^2 / v_i + (R - |c| sin(h))^2 / s^2`` by Gauss-Newton
+    from ``(start, start_radius)``: ``d_i = |p_i - c| - R`` are the geometric residuals with
+    variances ``v_i = point_var`` (the beam noise along the circle's normal, as in
+    :func:`center_covariances`), and ``R = |c| sin(h)`` with variance ``s^2 = prior_var`` is the
+    radius of a cylinder that subtends ``2 h`` from the origin.  Rows of the Jacobian are
+    ``-[u_i^T, 1] / sqrt(v_i)`` for the points (``u_i`` the unit normal) and
+    ``[-sin(h) c^T / |c|, 1] / s`` for the prior.  The width alone fixes the radius to within a
+    beam whatever the points say; the points' depth profile (the edge beams graze the cylinder,
+    and how far behind the front they hit depends on ``R``) refines it where it is informative,
+    so that the radius is not the quantised width's.  ``tangential_var`` corrects the residuals'
+    second-order mean as in :func:`refine_fixed_radius`.  The covariance is the inverse of the
+    Gauss-Newton information ``J^T J`` at the solution (weighted least squares: Bjorck,
+    *Numerical Methods for Least Squares Problems*, 1996, sec. 1.1).
+    """
+    sizes = np.asarray(sizes, dtype=np.int64)
+    k_count = len(sizes)
+    if k_count == 0:
+        return empty_float(2), empty_float(), empty_float(3, 3)
+    offsets = offsets_of(sizes)
+    owner = np.repeat(np.arange(k_count), sizes)
+    theta = np.column_stack([start, start_radius]).astype(np.float64)
+    w_pts = 1.0 / np.maximum(point_var, 1e-18)
+    w_prior = 1.0 / np.maximum(prior_var, 1e-18)
+    x, y = points[:, 0], points[:, 1]
+    info = np.zeros((k_count, 3, 3))
+    for it in range(iterations + 1):
+        dx = x - theta[owner, 0]
+        dy = y - theta[owner, 1]
+        dist = np.maximum(np.hypot(dx, dy), 1e-12)
+        jac = -np.column_stack([dx / dist, dy / dist, np.ones(len(dx))])
+        res = dist - theta[owner, 2]
+        if tangential_var is not None:
+            res = res - second_order_offsets(tangential_var, theta[owner, 2])
+        norm_c = np.maximum(np.hypot(theta[:, 0], theta[:, 1]), 1e-12)
+        jp = np.column_stack(
+            [-sin_half * theta[:, 0] / norm_c, -sin_half * theta[:, 1] / norm_c, np.ones(k_count)]
+        )
+        rp = theta[:, 2] - norm_c * sin_half
+        info = sums(jac[:, :, None] * jac[:, None, :] * w_pts[:, None, None], offsets)
+        info += jp[:, :, None] * jp[:, None, :] * w_prior[:, None, None]
+        if it == iterations:
+            break
+        grad = sums(jac * (res * w_pts)[:, None], offsets) + jp * (rp * w_prior)[:, None]
+        step = np.linalg.solve(info + _RIDGE * np.eye(3), -grad[:, :, None])[:, :, 0]
+        theta += step
+    cov = np.linalg.inv(info)
+    out: FloatArray = 0.5 * (cov + np.swapaxes(cov, 1, 2))
+    return theta[:, :2].copy(), theta[:, 2].copy(), out

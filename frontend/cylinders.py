@@ -65,9 +65,12 @@ from twinslam.frontend.circle_fit import (
     center_covariances,
     empty_float,
     fit_circles,
+    normal_variances,
     offsets_of,
     refine_fixed_radius,
+    refine_with_radius_prior,
     sums,
+    tangential_variances,
 )
 from twinslam.frontend.errors import ConfigError, InputError
 from twinslam.frontend.se2 import wrap_angles
@@ -171,11 +174,15 @@ class DetectorConfig:
     range_std_m: float = 0.01
     beam_angle_std_rad: float = 0.001
     center_std_floor_m: float = 0.003
+    radius_prior_fit: bool = True
 
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
-            if (value is None and f.name == "known_radius_m") or f.name == "radius_from_beam_width":
+            if (value is None and f.name == "known_radius_m") or f.name in (
+                "radius_from_beam_width",
+                "radius_prior_fit",
+            ):
                 continue
             require_nonnegative("DetectorConfig", **{f.name: value})
         if not isinstance(self.max_missing_beams, int):
@@ -339,6 +346,63 @@ class CylinderDetector:
             DroppedCounts(**counts),
         )
 
+    def _prior_fit(
+        self,
+        pts: FloatArray,
+        sizes: IntArray,
+        dirs: FloatArray,
+        ranges_m: FloatArray,
+        centers: FloatArray,
+        radii: FloatArray,
+        sin_half: FloatArray,
+        radius_var: FloatArray,
+        tangential_var: FloatArray,
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Centre and radius fitted together, the width radius as their prior
+        (:func:`refine_with_radius_prior`), the points weighted by the beam noise model."""
+        cfg = self.config
+        owner = np.repeat(np.arange(len(sizes)), sizes)
+        diff = pts - centers[owner]
+        normals = diff / np.maximum(np.hypot(diff[:, 0], diff[:, 1]), 1e-12)[:, None]
+        point_var = normal_variances(
+            normals,
+            dirs,
+            ranges_m,
+            range_std_m=cfg.range_std_m,
+            beam_angle_std_rad=cfg.beam_angle_std_rad,
+        )
+        return refine_with_radius_prior(
+            pts,
+            sizes,
+            centers,
+            radii,
+            point_var,
+            sin_half,
+            radius_var,
+            tangential_var=tangential_var,
+        )
+
+    def _tangential(
+        self,
+        pts: FloatArray,
+        sizes: IntArray,
+        dirs: FloatArray,
+        ranges_m: FloatArray,
+        centers: FloatArray,
+    ) -> FloatArray:
+        """Each point's noise variance across the normal of the circle about ``centers``
+        (:func:`tangential_variances`), for the second-order correction of the fits."""
+        owner = np.repeat(np.arange(len(sizes)), sizes)
+        diff = pts - centers[owner]
+        normals = diff / np.maximum(np.hypot(diff[:, 0], diff[:, 1]), 1e-12)[:, None]
+        return tangential_variances(
+            normals,
+            dirs,
+            ranges_m,
+            range_std_m=self.config.range_std_m,
+            beam_angle_std_rad=self.config.beam_angle_std_rad,
+        )
+
     # ----------------------------------------------------------------------------------------
     def detect(self, scan: ScanSample) -> Detections:
         """The cylinders in ``scan``.
@@ -479,6 +543,7 @@ class CylinderDetector:
         free_r = np.where(finite_fit, free_r, 0.0)
         seen = np.abs(wrap_angles(angles[last_of] - angles[offsets])) + abs(inc)
         radius_var = np.zeros(k_count)
+        joint_cov: FloatArray | None = None  # (centre, radius) covariance of the prior fit
         if fixed:
             mean_pt = sums(pts, offsets) / sizes[:, None]
             norm = np.maximum(np.hypot(mean_pt[:, 0], mean_pt[:, 1]), 1e-12)
@@ -486,19 +551,48 @@ class CylinderDetector:
             if cfg.known_radius_m is not None:
                 radii = np.full(k_count, cfg.known_radius_m)
                 start = mean_pt * ((norm + radii) / norm)[:, None]
-                centers, radii = refine_fixed_radius(pts, sizes, radii, start)
+                tvar = self._tangential(pts, sizes, dirs, r, start)
+                centers, radii = refine_fixed_radius(pts, sizes, radii, start, tangential_var=tvar)
             else:
                 # D = r_front + R and R = D sin(W / 2): the first guess of the radius
                 guess = norm * np.sin(half) / np.maximum(1.0 - np.sin(half), 1e-3)
                 start = mean_pt * ((norm + guess) / norm)[:, None]
+                tvar = self._tangential(pts, sizes, dirs, r, start)
                 centers, radii = refine_fixed_radius(
-                    pts, sizes, guess, start, half_angle_rad=half, iterations=_WIDTH_ITERATIONS
+                    pts,
+                    sizes,
+                    guess,
+                    start,
+                    half_angle_rad=half,
+                    tangential_var=tvar,
+                    iterations=_WIDTH_ITERATIONS,
                 )
             if cfg.known_radius_m is None:
                 # the bearing span is the subtended angle to within about one beam: W ~ n inc
                 # with an error of variance inc^2 / 6, and dR = (D / 2) cos(W / 2) dW
                 dist_c = np.hypot(centers[:, 0], centers[:, 1])
                 radius_var = (0.5 * dist_c * np.cos(half)) ** 2 * inc**2 / 6.0
+                # at the fewest beams the detector accepts, the span is censored: a cylinder
+                # that subtends fewer beams is detected only when the beams fall so that it
+                # gives the minimum, so its span is too wide in every frame it is seen; there
+                # the width is only a prior and the points' depth profile refines the radius
+                censored = sizes <= cfg.min_points
+                if cfg.radius_prior_fit and censored.any():
+                    on = np.repeat(censored, sizes)
+                    c_new, r_new, cov_new = self._prior_fit(
+                        pts[on],
+                        sizes[censored],
+                        dirs[on],
+                        r[on],
+                        centers[censored],
+                        radii[censored],
+                        np.sin(half[censored]),
+                        radius_var[censored],
+                        tvar[on],
+                    )
+                    centers[censored], radii[censored] = c_new, r_new
+                    joint_cov = np.full((k_count, 3, 3), np.nan)
+                    joint_cov[censored] = cov_new
             # the free radius is only informative on long chords (see inscribed_min_chord_m)
             ok_shape = ~long_chord | (
                 finite_fit & (free_r >= cfg.min_radius_m) & (free_r <= cfg.max_radius_m)
@@ -572,6 +666,10 @@ class CylinderDetector:
         # an error dR of the width radius moves the centre by dR along the line of sight
         sight = centers / np.maximum(np.hypot(centers[:, 0], centers[:, 1]), 1e-12)[:, None]
         covs = covs + radius_var[:, None, None] * sight[:, :, None] * sight[:, None, :]
+        if joint_cov is not None:
+            joint = joint_cov[sel]
+            fitted = np.isfinite(joint[:, 0, 0])
+            covs[fitted] = joint[fitted, :2, :2] + cfg.center_std_floor_m**2 * np.eye(2)
         rot = self._mount.rotation()
         centers_base = self._mount.apply(centers)
         covs_base = rot @ covs @ rot.T
