@@ -323,6 +323,6 @@ def refine_with_radius_prior(
         grad = sums(jac * (res * w_pts)[:, None], offsets) + jp * (rp * w_prior)[:, None]
         step = np.linalg.solve(info + _RIDGE * np.eye(3), -grad[:, :, None])[:, :, 0]
         theta += step
-    cov = np.linalg.inv(info)
-    out: FloatArray = 0.5 * (cov + np.swapaxes(cov, 1, 2))
-    return theta[:, :2].copy(), theta[:, 2].copy(), out
+    cov = np.asarray(np.linalg.inv(info), dtype=np.float64)
+    sym: FloatArray = 0.5 * (cov + np.swapaxes(cov, 1, 2))
+    return theta[:, :2].copy(), theta[:, 2].copy(), sym

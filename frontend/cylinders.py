@@ -33,7 +33,14 @@ Pipeline (every step vectorised over the beams and over the clusters of one scan
    ``R = D sin(W / 2)`` (:attr:`DetectorConfig.radius_from_beam_width`).  With 1 cm range noise on
    4-10 cm cylinders the free three-parameter fit leaves centre errors of several centimetres along
    the line of sight; the beam span pins the radius to a few millimetres, because the edge beams
-   graze the cylinder.
+   graze the cylinder.  Each residual is taken less its second-order mean ``var(e_t) / (2 R)``
+   (noisy points look outside the circle; :func:`second_order_offsets`).  At the fewest beams
+   the detector accepts (``min_points``) the span is censored: a cylinder that subtends fewer
+   beams is detected only in the frames whose beams happen to give it the minimum, so its width
+   radius is too large in every one of them, an error successive sightings share.  There
+   (:attr:`DetectorConfig.radius_prior_fit`) centre and radius are fitted together to the
+   points, the width radius as their prior (:func:`refine_with_radius_prior`): the depth at
+   which the edge beams hit the cylinder refines the radius.
 5. **Filters**: radius within ``[min_radius_m, max_radius_m]`` (and the free fit's radius
    consistent with it where the free fit is informative), RMS geometric residual
    of the final circle at most ``max_fit_rmse_m``, and the arc convex towards the sensor (the
@@ -47,8 +54,8 @@ Pipeline (every step vectorised over the beams and over the clusters of one scan
    the first-order covariance of the fixed-radius fit under the beam noise model
    (:func:`center_covariances`), plus, for the width radius, ``var(R) s s^T`` along the line of
    sight ``s`` (``var(R) = (D cos(W/2) / 2)^2 inc^2 / 6``: the span is the subtended angle to
-   within a beam), plus ``center_std_floor_m^2 I``.  On the simulated ``landmark_field`` the
-   mean normalised squared centre error is 1.9 (2 is exact calibration).
+   within a beam), plus ``center_std_floor_m^2 I``; for a prior fit the centre block of the
+   inverse of its Gauss-Newton information, plus the floor.
 """
 
 from __future__ import annotations
@@ -147,6 +154,9 @@ class DetectorConfig:
     - ``center_std_floor_m``: isotropic standard deviation added to every centre [m] for what
       the first-order point-noise model leaves out (its nonlinearity on clusters of 4-6 points,
       a landmark not perfectly round).
+    - ``radius_prior_fit``: with the width radius, fit centre and radius of the clusters of
+      ``min_points`` beams together to the points, the width radius as a prior (step 4 of the
+      module docstring); ``False``: the width radius alone, as on every other cluster.
     """
 
     min_range_m: float = 0.12
