@@ -100,11 +100,9 @@ def main() -> None:
     parser.add_argument("--world", default="landmark_field")
     parser.add_argument("--seeds", type=int, nargs="+", default=[1000, 1001, 1002, 1003])
     parser.add_argument("--block", type=float, default=4.0, help="block length [s]")
-    parser.add_argument(
-        "--no-prior-fit", action="store_true", help="detector.radius_prior_fit false"
-    )
+    parser.add_argument("--prior-fit", action="store_true", help="detector.radius_prior_fit true")
     a = parser.parse_args()
-    config = DetectorConfig(radius_prior_fit=not a.no_prior_fit)
+    config = DetectorConfig(radius_prior_fit=a.prior_fit)
     rows = np.concatenate([sightings(a.world, s, config) for s in a.seeds])
     b = blocks(rows, a.block)
     print(f"{a.world}, seeds {a.seeds}, radius_prior_fit {config.radius_prior_fit}")

@@ -13,6 +13,9 @@ base:
   # Kirubarajan 2001, sec. 5.4.2): a wider prior stays in every later covariance along the
   # unobservable directions (global position and heading) while the errors do not have it.
   initial_std: [1.0e-6, 1.0e-6, 1.0e-6]
+  # The fewest-beam cylinders' range errors are shared by successive sightings unless their
+  # radius is fitted to the points with the beam span as its prior.
+  detector: {radius_prior_fit: true}
 seeds: {start: 0, stop: 200}
 grid:
   source.world: [basic, landmark_field]

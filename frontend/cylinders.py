@@ -156,7 +156,9 @@ class DetectorConfig:
       a landmark not perfectly round).
     - ``radius_prior_fit``: with the width radius, fit centre and radius of the clusters of
       ``min_points`` beams together to the points, the width radius as a prior (step 4 of the
-      module docstring); ``False``: the width radius alone, as on every other cluster.
+      module docstring): their range errors are then less shared by successive sightings, which
+      a consistency study needs, while on few, noisy points the centre itself can be worse.
+      ``False`` (default): the width radius alone, as on every other cluster.
     """
 
     min_range_m: float = 0.12
@@ -184,7 +186,7 @@ class DetectorConfig:
     range_std_m: float = 0.01
     beam_angle_std_rad: float = 0.001
     center_std_floor_m: float = 0.003
-    radius_prior_fit: bool = True
+    radius_prior_fit: bool = False
 
     def __post_init__(self) -> None:
         for f in fields(self):
