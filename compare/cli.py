@@ -2,7 +2,7 @@
 
 Commands::
 
-    twinslam run (--world NAME | --config FILE | --bag PATH | --mrclam DIR --robot N|all) ...
+    twinslam run (--world NAME | --config FILE | --bag PATH | --mrclam DIR... --robot N|all) ...
     twinslam simulate --world NAME [--seed N] [--out run.mcap] [--storage mcap|sqlite3]
     twinslam bag-info PATH
     twinslam calibrate --bag PATH --out robot.yaml [--wheel-units rev/s]
@@ -74,7 +74,12 @@ def _parser() -> argparse.ArgumentParser:
     src.add_argument("--world", help="simulate a shipped world (name) or a scenario YAML file")
     src.add_argument("--config", type=Path, help="a run configuration (e.g. OUT/config.yaml)")
     src.add_argument("--bag", type=Path, help="a ROS 2 bag (folder or file) or ROS 1 .bag")
-    src.add_argument("--mrclam", type=Path, help="an MR.CLAM dataset folder (with --robot)")
+    src.add_argument(
+        "--mrclam",
+        type=Path,
+        nargs="+",
+        help="MR.CLAM dataset folders (with --robot; several: each one's robots and a summary)",
+    )
     run.add_argument("--robot", help="MR.CLAM robot number, or 'all'")
     run.add_argument(
         "--duration",
@@ -191,24 +196,30 @@ def _check_conflicts(a: argparse.Namespace) -> None:
         from twinslam.compare.results import check_new_file
 
         check_new_file(a.export_bag, "--export-bag", overwrite=a.overwrite)
-        if a.robot == "all":
-            raise ConfigError("--export-bag writes one run: give one --robot number")
+        if a.robot == "all" or (a.mrclam is not None and len(a.mrclam) > 1):
+            raise ConfigError("--export-bag writes one run: give one --robot number and folder")
 
 
-def _robots(a: argparse.Namespace) -> list[int | None]:
+def _robots(a: argparse.Namespace) -> list[tuple[Path | None, int | None]]:
+    """The runs asked for: ``(MR.CLAM folder, robot)`` for each robot of each folder given
+    (``(None, None)``: one run of another source)."""
     if a.mrclam is None:
-        return [None]
+        return [(None, None)]
+    folders: list[Path] = list(a.mrclam)
+    if len({f.resolve() for f in folders}) != len(folders):
+        raise ConfigError("--mrclam: a dataset folder is given twice")
     if a.robot == "all":
         from twinslam.frontend.sources.mrclam import mrclam_robots
 
-        return list(mrclam_robots(a.mrclam))
+        return [(f, n) for f in folders for n in mrclam_robots(f)]
     try:
-        return [int(a.robot)]
+        robot = int(a.robot)
     except ValueError:
         raise ConfigError(f"--robot: expected a robot number or 'all', got {a.robot!r}") from None
+    return [(f, robot) for f in folders]
 
 
-def _config_for(a: argparse.Namespace, robot: int | None) -> RunConfig:
+def _config_for(a: argparse.Namespace, robot: int | None, folder: Path | None = None) -> RunConfig:
     """The run's configuration: the source's recommended overlay, then ``--config``, then the
     flags (each layer wins over the one before, :func:`config_from_mapping`)."""
     from twinslam.compare.config import NODE, config_from_mapping
@@ -230,7 +241,8 @@ def _config_for(a: argparse.Namespace, robot: int | None) -> RunConfig:
             **bag_flags(a),
         }
     elif a.mrclam is not None:
-        flags["source"] = {"mrclam": str(a.mrclam.resolve()), "robot": robot}
+        assert folder is not None
+        flags["source"] = {"mrclam": str(folder.resolve()), "robot": robot}
     if "source" in flags:
         values.pop("source", None)  # a source flag replaces the file's source as a whole
         flags["source"]["duration_s"] = a.duration
@@ -371,23 +383,37 @@ def cmd_run(a: argparse.Namespace) -> int:
     from twinslam.compare.results import check_output_folder
 
     _check_conflicts(a)
-    robots = _robots(a)
-    every_robot = a.robot == "all"  # one folder per robot and a summary, however many there are
+    runs = _robots(a)
+    several = a.mrclam is not None and len(a.mrclam) > 1  # a folder per dataset, and a summary
+    every_robot = a.robot == "all" or several  # one folder per robot and a summary
     jobs: list[tuple[RunConfig, Path]] = []
-    for robot in robots:
-        config = _config_for(a, robot)
+    for folder, robot in runs:
+        config = _config_for(a, robot, folder)
         out = a.out if a.out is not None else _default_out(config)
+        if a.out is not None and several:
+            assert folder is not None
+            out = out / folder.name
         if every_robot:
             out = out / f"robot{robot}" if a.out is not None else _default_out(config)
         check_output_folder(out)
         jobs.append((config, out))
     evaluations = [
-        (robot, _run_one(config, out, a)) for robot, (config, out) in zip(robots, jobs, strict=True)
+        (robot, _run_one(config, out, a))
+        for (_, robot), (config, out) in zip(runs, jobs, strict=True)
     ]
     if every_robot:
         assert a.mrclam is not None
-        where = a.out if a.out is not None else Path("results") / f"{a.mrclam.name}-all"
-        _write_robot_summary(evaluations, where)
+        for dataset in a.mrclam:
+            where = a.out if a.out is not None else Path("results") / f"{dataset.name}-all"
+            mine = [e for e, (f, _) in zip(evaluations, runs, strict=True) if f == dataset]
+            _write_robot_summary(mine, where / dataset.name if several and a.out else where)
+        if several:
+            print("== every dataset")
+            _write_robot_summary(
+                evaluations,
+                a.out if a.out is not None else Path("results") / "mrclam-all",
+                datasets=[f.name if f is not None else "" for f, _ in runs],
+            )
     problems = [
         why
         for (_, evaluation), (config, out) in zip(evaluations, jobs, strict=True)
@@ -398,18 +424,25 @@ def cmd_run(a: argparse.Namespace) -> int:
     return 0
 
 
-def _write_robot_summary(evaluations: list[tuple[int | None, Evaluation]], where: Path) -> None:
+def _write_robot_summary(
+    evaluations: list[tuple[int | None, Evaluation]],
+    where: Path,
+    datasets: list[str] | None = None,
+) -> None:
     """The per-robot table of a ``--robot all`` run, printed and written (atomically) as
-    ``summary.md`` and ``summary.json`` in ``where``."""
+    ``summary.md`` and ``summary.json`` in ``where``; with ``datasets`` (the dataset of each
+    evaluation) a dataset column, and the summary over robots per dataset and overall."""
     import json
 
     rows: list[dict[str, Any]] = []
-    for robot, evaluation in evaluations:
+    names = datasets if datasets is not None else [None] * len(evaluations)
+    for dataset, (robot, evaluation) in zip(names, evaluations, strict=True):
         for name, e in evaluation.metrics()["estimators"].items():
             if e["error"] == "not run":
                 continue
             rows.append(
                 {
+                    **({"dataset": dataset} if datasets is not None else {}),
                     "robot": robot,
                     "estimator": name,
                     "ate_rmse_m": e["ate_rmse_m"],
@@ -420,6 +453,7 @@ def _write_robot_summary(evaluations: list[tuple[int | None, Evaluation]], where
                     "nees_median": e["nees_median"],
                     "right_percent": _percent(e),
                     "runtime_s": e["runtime_s"],
+                    "episodes": len(e["episodes"]) if "episodes" in e else None,
                     "error": e["error"],
                 }
             )
@@ -427,19 +461,26 @@ def _write_robot_summary(evaluations: list[tuple[int | None, Evaluation]], where
     def f(v: Any, spec: str) -> str:
         return "—" if v is None else format(v, spec)
 
+    lead = "| dataset " if datasets is not None else ""
     lines = [
-        "| robot | estimator | ATE RMSE [m] | final position [m] | landmarks | landmark RMSE [m] "
-        "| NEES mean | NEES median | right % | runtime [s] |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        f"{lead}| robot | estimator | ATE RMSE [m] | final position [m] | landmarks "
+        "| landmark RMSE [m] | NEES mean | NEES median | right % | episodes | runtime [s] |",
+        "|---" * (11 + (datasets is not None)) + "|",
     ]
     for r in rows:
+        first = f"| {r['dataset']} " if datasets is not None else ""
         lines.append(
-            f"| {r['robot']} | {r['estimator']} | {f(r['ate_rmse_m'], '.3f')} "
+            f"{first}| {r['robot']} | {r['estimator']} | {f(r['ate_rmse_m'], '.3f')} "
             f"| {f(r['final_position_error_m'], '.3f')} | {f(r['landmarks_estimated'], 'd')} "
             f"| {f(r['landmark_rmse_m'], '.3f')} | {f(r['nees_mean'], '.2f')} "
             f"| {f(r['nees_median'], '.2f')} | {f(r['right_percent'], '.1f')} "
-            f"| {f(r['runtime_s'], '.2f')} |"
+            f"| {f(r['episodes'], 'd')} | {f(r['runtime_s'], '.2f')} |"
         )
+    if datasets is not None:
+        for dataset in dict.fromkeys(datasets):
+            mine = [r for r in rows if r["dataset"] == dataset]
+            lines += ["", f"{dataset}:", *_over_robots(mine)]
+        lines += ["", "every dataset:"]
     lines += ["", *_over_robots(rows)]
     table = "\n".join(lines) + "\n"
     print(table, end="")

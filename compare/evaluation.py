@@ -193,12 +193,25 @@ def _estimator_dict(e: EstimatorEvaluation, start_ns: int) -> dict[str, Any]:
             if e.run is not None and e.run.diagnostics
             else {}
         ),
+        **_consistency_dict(e, start_ns),
         "runtime_s": e.run.runtime_s if e.run is not None else None,
         "query_s": e.run.query_s if e.run is not None else None,
         "error": e.error,
         # when the back end failed [s into the recording]; null: it did not, or at the end
         "failed_at_s": None if failed_ns is None else (failed_ns - start_ns) / 1e9,
         **({"batch": dict(e.run.extra)} if e.run is not None and e.run.extra else {}),
+    }
+
+
+def _consistency_dict(e: EstimatorEvaluation, start_ns: int) -> dict[str, Any]:
+    """The consistency monitor's summary and its inconsistency episodes (times in seconds from
+    the recording's start), for a back end that has one."""
+    record = e.run.consistency if e.run is not None else None
+    if record is None:
+        return {}
+    return {
+        "consistency": record.summary(),
+        "episodes": [episode.as_dict(start_ns) for episode in record.episodes],
     }
 
 

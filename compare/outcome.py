@@ -7,6 +7,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from twinslam.frontend.consistency import ConsistencyRecord
 from twinslam.frontend.se2 import Pose2
 from twinslam.frontend.types import (
     Estimate,
@@ -48,6 +49,8 @@ class EstimatorRun:
     unmatched: tuple[tuple[int, int, int], ...] = ()
     #: what the back end counted (:class:`Diagnostics`), empty for one that counts nothing
     diagnostics: Mapping[str, float] = field(default_factory=dict)
+    #: the back end's consistency monitor (:class:`ConsistencyReport`), ``None`` without one
+    consistency: ConsistencyRecord | None = None
 
     @property
     def ok(self) -> bool:

@@ -230,6 +230,7 @@ def errors_figure(evaluation: Evaluation) -> Any | None:
             axes[k, col].set_ylabel(unit)
             axes[k, col].grid(True, alpha=0.3)
             drift_events.mark(axes[k, col], evaluation, resighted_by=_resighting_source(slam))
+            mark_episodes(axes[k, col], evaluation, run.truth[0].stamp_ns)
         axes[-1, col].set_xlabel("time [s]")
         _legend(axes[0, col])
     axes[0, 0].set_title(f"Error against time (estimate - truth) with ±3σ bands, {align}")
@@ -237,8 +238,26 @@ def errors_figure(evaluation: Evaluation) -> Any | None:
         axes[0, 1].set_title(f"SLAM back ends only (zoom), ±3σ bands, {align}")
     fig.text(0.01, 0.005, "red: unmodelled events of the recording (dashed: an instant); grey "
              f"dotted: a landmark matched again after {drift_events.GAP_S:g} s without "
-             f"(by the {LABELS.get(_resighting_source(slam) or '', 'SLAM')})", fontsize=7)
+             f"(by the {LABELS.get(_resighting_source(slam) or '', 'SLAM')}); shaded in an "
+             "estimator's colour: its inconsistency episodes", fontsize=7)
     return fig
+
+
+def mark_episodes(ax: Any, evaluation: Evaluation, origin_ns: int) -> None:
+    """Shade each estimator's inconsistency episodes (its consistency monitor's windows above
+    their chi-square band, :mod:`twinslam.frontend.consistency`) in its colour; times in
+    seconds from ``origin_ns``.  An episode still open at the end runs to the last stamp."""
+    end_ns = evaluation.run.truth[-1].stamp_ns if evaluation.run.truth else None
+    for e in _present(evaluation):
+        record = e.run.consistency if e.run is not None else None
+        if record is None:
+            continue
+        for episode in record.episodes:
+            stop = episode.end_ns if episode.end_ns is not None else end_ns
+            if stop is None:
+                continue
+            ax.axvspan((episode.start_ns - origin_ns) / 1e9, (stop - origin_ns) / 1e9,
+                       color=COLOURS.get(e.name, "gray"), alpha=0.15, lw=0)
 
 
 def _resighting_source(slam: list[EstimatorEvaluation]) -> str | None:
@@ -352,6 +371,7 @@ __all__ = [
     "drift_figure",
     "errors_figure",
     "map_figure",
+    "mark_episodes",
     "trajectories_figure",
     "wrapped_for_plot",
     "write_figures",

@@ -38,6 +38,7 @@ from typing import Any
 
 from twinslam.compare.outcome import EstimatorRun, RunResult
 from twinslam.frontend.backend import Backend, Diagnostics, HeadingUpdates, Smoother
+from twinslam.frontend.consistency import ConsistencyReport
 from twinslam.frontend.errors import BrokenError, ConfigError, TwinslamError
 from twinslam.frontend.keyframes import KeyframeConfig, Keyframer
 from twinslam.frontend.lines import CompassConfig, LineSegment, StructuralCompass
@@ -161,6 +162,7 @@ class _Slot:
             self.query_s += time.perf_counter() - t1
         backend = self.backend
         diagnostics = dict(backend.diagnostics()) if isinstance(backend, Diagnostics) else {}
+        consistency = backend.consistency() if isinstance(backend, ConsistencyReport) else None
         return EstimatorRun(
             name=self.name,
             trajectory=trajectory if self.alive else (),
@@ -175,6 +177,7 @@ class _Slot:
             headings=tuple(self.headings),
             associations=tuple(self.associations),
             diagnostics=diagnostics,
+            consistency=consistency,
         )
 
     def batch(self) -> EstimatorRun:

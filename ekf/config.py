@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
 from twinslam.ekf.linearisation import JacobianChoice
+from twinslam.ekf.lost import LostConfig
 from twinslam.frontend.checks import require_choice, require_nonnegative, require_positive
+from twinslam.frontend.consistency import ConsistencyConfig
 from twinslam.frontend.errors import ConfigError
 
 _JACOBIANS = ("current", "first_estimates", "observability_constrained")
@@ -74,6 +76,12 @@ class EkfConfig:
       iterated update relinearises at the current iterate, which would give back the
       information about the unobservable directions that FEJ and OC withhold.
     - ``close_ratio``: the threshold of that rule on ``lambda_max(S^-1 C2)``.
+    - ``consistency``: the monitor of the NIS of the accepted updates over a sliding window
+      against its chi-square band (:mod:`twinslam.frontend.consistency`); its inconsistency
+      episodes go to ``metrics.json`` and the error plot.
+    - ``lost``: what the filter does during an episode (:mod:`twinslam.ekf.lost`: inflate the
+      robot's covariance, withhold new landmarks, apply a batch's matches only when jointly
+      compatible).
     """
 
     landmark_init: Literal["inverse", "placeholder"] = "inverse"
@@ -89,6 +97,8 @@ class EkfConfig:
     ambiguous_max_extent_m: float = math.inf
     close_iterations: int = 1
     close_ratio: float = 0.05
+    consistency: ConsistencyConfig = field(default_factory=ConsistencyConfig)
+    lost: LostConfig = field(default_factory=LostConfig)
 
     def __post_init__(self) -> None:
         require_choice("ekf", "landmark_init", self.landmark_init, ("inverse", "placeholder"))

@@ -198,6 +198,14 @@ class StateGaussian:
             p_mr = self._p[3:n, :3]
             p_mr[...] = p_mr @ f_x.T
 
+    def inflate_robot(self, k: float) -> None:
+        """``Sigma <- D Sigma D`` with ``D = diag(sqrt(k) I_3, I_2m)``: ``Sigma_rr`` times ``k``,
+        the robot-landmark cross terms times ``sqrt(k)`` (a congruence: ``Sigma`` stays positive
+        semi-definite and the correlations are kept); ``k >= 1``."""
+        n = self.dim
+        self._p[:3, :3] *= k
+        self._p[3:n, :3] *= math.sqrt(k)
+
     def downdate(self, w: FloatArray) -> None:
         """``Sigma <- Sigma - W W^T`` in place (``W`` is ``(n, k)``), lower triangle, by BLAS
         where the matrix is large enough (:func:`twinslam.ekf._blas.downdate_lower`)."""

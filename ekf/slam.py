@@ -49,11 +49,13 @@ from twinslam.ekf.covariance import StateGaussian, check_pose_covariance
 from twinslam.ekf.errors import EkfError, EkfInputError
 from twinslam.ekf.iterated import IteratedUpdate
 from twinslam.ekf.linearisation import make_linearisation
+from twinslam.ekf.lost import LostFilter
 from twinslam.ekf.mixture import AmbiguousUpdate, MixtureUpdate, RejectAmbiguous
 from twinslam.frontend.association import AssociationPolicy, LandmarkBelief
 from twinslam.frontend.association.belief import LandmarkKinds
 from twinslam.frontend.backend import diagnostics_of
 from twinslam.frontend.checks import require_finite, require_positive
+from twinslam.frontend.consistency import ConsistencyRecord
 from twinslam.frontend.lines import HeadingObservation
 from twinslam.frontend.se2 import Pose2, wrap_angle
 from twinslam.frontend.types import (
@@ -141,6 +143,8 @@ class EkfSlam:
             if cfg.ambiguous == "mixture" and policy.name != "known"
             else RejectAmbiguous()
         )
+        # the consistency monitor and what the filter does when it is lost (ekf/lost.py)
+        self._lost = LostFilter(cfg.consistency, cfg.lost, self._state)
         self._ids: list[int] = []
         self._index_of: dict[int, int] = {}
         self._kinds = LandmarkKinds()
@@ -172,6 +176,11 @@ class EkfSlam:
             **diagnostics_of(self._matched),
             **diagnostics_of(self._policy),
         }
+
+    def consistency(self) -> ConsistencyRecord:
+        """The consistency monitor's record: its window tests and inconsistency episodes
+        (:class:`~twinslam.frontend.consistency.ConsistencyReport`)."""
+        return self._lost.record()
 
     @property
     def dim(self) -> int:
@@ -321,6 +330,8 @@ class EkfSlam:
             prior = self.belief()
             associations = self._policy.associate(obs, prior)
         plan = obs.check_associations(associations, self._index_of.keys(), error=EkfInputError)
+        if self._lost.lost:
+            plan = self._lost.screen(obs, plan, self._index_of)
 
         matched = [a for a in plan if a.decision is Decision.MATCHED]
         new = [a for a in plan if a.decision is Decision.NEW]
@@ -334,6 +345,7 @@ class EkfSlam:
         if prior is not None:
             self._ambiguous.resolve(obs, outcomes, prior)
         outcomes.sort(key=lambda o: o.index)
+        self._lost.observe(obs.stamp_ns, outcomes)
 
         self._stamp_ns = obs.stamp_ns
         self._version += 1

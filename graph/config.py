@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
 from twinslam.frontend.checks import require_choice, require_nonnegative, require_positive
+from twinslam.frontend.consistency import ConsistencyConfig
 from twinslam.frontend.errors import ConfigError
 
 RobustKernel = Literal["none", "huber", "cauchy"]
@@ -52,6 +53,9 @@ class GraphConfig:
       does not fit its own landmark best by the margin (within the gate) is taken out and
       held with the rejected ones, which the placement then offers to every landmark
       (:mod:`twinslam.graph.reassociation`, "Matches judged again").
+    - ``consistency``: the sliding-window chi-square monitor of the normalised residuals of the
+      landmark factors at the estimate after each update (:mod:`twinslam.graph.residuals`);
+      report only, into ``metrics.json``.
     """
 
     keyframe_distance_m: float = 0.2
@@ -72,6 +76,7 @@ class GraphConfig:
     batch_reassociation_margin_d2: float = 4.0
     batch_reassociation_rounds: int = 1
     batch_recheck_matches: bool = False
+    consistency: ConsistencyConfig = field(default_factory=ConsistencyConfig)
 
     def __post_init__(self) -> None:
         require_positive(

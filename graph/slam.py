@@ -48,6 +48,7 @@ from twinslam.frontend.association import Association, AssociationPolicy, Landma
 from twinslam.frontend.association.belief import LandmarkKinds
 from twinslam.frontend.backend import diagnostics_of
 from twinslam.frontend.checks import check_covariance, require_finite, require_positive
+from twinslam.frontend.consistency import ConsistencyRecord
 from twinslam.frontend.lines import HeadingObservation
 from twinslam.frontend.se2 import Pose2, wrap_angle
 from twinslam.frontend.types import (
@@ -80,6 +81,7 @@ from twinslam.graph.noise import (
     to_gtsam,
     world_to_tangent_cov,
 )
+from twinslam.graph.residuals import ResidualMonitor
 from twinslam.graph.solution import read_landmarks, read_trajectory
 
 __all__ = ["GraphConfig", "GraphSlam", "RobustKernel"]
@@ -139,6 +141,7 @@ class GraphSlam:
         self._solution_cache: (
             tuple[int, FloatArray, tuple[IntArray, FloatArray, FloatArray]] | None
         ) = None
+        self._residuals = ResidualMonitor(self.config.consistency)  # report only
         #: Wall time [s] of the last iSAM2 update together with the latest-pose estimate.
         self.last_isam_s = 0.0
 
@@ -234,6 +237,7 @@ class GraphSlam:
         # ... then one factor per associated observation.
         outcomes: list[ObservationOutcome] = []
         matched_at: list[tuple[int, int, int]] = []  # (observation, landmark index, factor)
+        judged: list[tuple[gtsam.BearingRangeFactor2D, int, int]] = []  # matched, for residuals
         for a in chosen:
             i = a.index
             if a.decision is Decision.REJECTED:
@@ -249,10 +253,14 @@ class GraphSlam:
                 j = created[lid]
                 outcomes.append(ObservationOutcome(i, Decision.NEW, lid))
             r, b = float(obs.range_m[i]), float(obs.bearing_rad[i])
-            graph.add(self._factor(pose_key, L(j), r, b, obs.cov[i]))
+            factor = self._factor(pose_key, L(j), r, b, obs.cov[i])
+            graph.add(factor)
+            if a.decision is Decision.MATCHED:
+                judged.append((factor, pose_key, L(j)))
 
         if graph.size() > 0:
             self._apply(graph, values, created, new_keyframe, pose_key, stamp)
+            self._residuals.observe(self._isam, obs.stamp_ns, judged)
         if self._holds(associations):
             base = self._kept.graph.size() - graph.size()  # _commit appended them in order
             recheck = [(i, j, base + t) for i, j, t in matched_at]
@@ -378,6 +386,11 @@ class GraphSlam:
     @property
     def keyframe_count(self) -> int:
         return len(self._stamps)
+
+    def consistency(self) -> ConsistencyRecord:
+        """The monitor of the landmark factors' normalised residuals (report only,
+        :mod:`twinslam.graph.residuals`)."""
+        return self._residuals.record()
 
     def diagnostics(self) -> dict[str, float]:
         """The association policy's own counts (e.g. the joint searches cut short)."""
