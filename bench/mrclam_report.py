@@ -5,11 +5,15 @@ Dataset", IJRR 30(8), 2011.
 
 Usage::
 
-    python bench/mrclam_report.py [--data DIR] [--robots 1 2 3 4 5] [--fit-robot 3]
+    python bench/mrclam_report.py [--data DIR [DIR ...]] [--robots 1 2 3 4 5] [--fit-robot 3]
                                   [--params FILE] [--no-fit] [--no-backends]
                                   [--runs ekf:known graph:jcbb ...]
 
-Sections printed:
+Sections printed, for each dataset folder given (``--data``, default Dataset 6), then a summary
+over the folders (``backends`` and the README tables per dataset and over all of them).  The
+``fit`` and ``data`` sections need robot ground truth and are left out for a dataset without it
+(Datasets 1, 2 and 4); its back-end figures are then the map after the rigid fit, the
+association against the barcodes and the runtime over the recording's span, no ATE or NEES.
 
 1. ``fit``: the dataset parameters re-derived from ONE robot (``--fit-robot``, default 3: the
    robot with the most landmark measurements), printed next to the values the MR.CLAM source
@@ -462,11 +466,32 @@ class BackendResult:
     landmarks: int
     landmark_rmse_m: float
     median_nees: float
+    mean_nees: float
     correct_fraction: float
     real_time_factor: float
     rejected: int
     matched: int
     failed_updates: int
+    #: the EKF's inconsistency episodes and the landmarks it created inside one (None: no
+    #: consistency monitor)
+    episodes: int | None = None
+    created_in_episode: int | None = None
+
+
+def created_during_episodes(run_: Any, end_ns: int) -> tuple[int | None, int | None]:
+    """``(episodes, landmarks created inside one)`` of an estimator run with a consistency
+    monitor (``(None, None)`` without one); an episode still open runs to ``end_ns``."""
+    record = run_.consistency
+    if record is None:
+        return None, None
+    spans = [(e.start_ns, e.end_ns if e.end_ns is not None else end_ns) for e in record.episodes]
+    created = sum(
+        1
+        for r in run_.reports
+        for o in r.outcomes
+        if o.decision is Decision.NEW and any(a < r.stamp_ns <= b for a, b in spans)
+    )
+    return len(spans), created
 
 
 def rigid_fit_rmse(est: FloatArray, ref: FloatArray) -> float:
@@ -520,13 +545,15 @@ def backend_result(
     smoothed = result.estimators.get("graph_batch") if kind == "graph" else None
     est = (smoothed or run_).final
     assert est is not None
-    lo, hi = recording.metadata["truth_span_ns"]
+    lo, hi = recording.metadata["truth_span_ns"] or (recording.start_ns, recording.end_ns)
     errors = errors_of(result.truth, (smoothed or run_).trajectory, metrics)
 
-    nees = math.nan
+    nees = mean_nees = math.nan
     if kind == "ekf" and errors is not None:
-        median = consistency(errors.nees, nis_series(run_.reports)).nees_median
-        nees = math.nan if median is None else median
+        c = consistency(errors.nees, nis_series(run_.reports))
+        nees = math.nan if c.nees_median is None else c.nees_median
+        mean_nees = math.nan if c.nees_mean is None else c.nees_mean
+    episodes, created = created_during_episodes(run_, recording.end_ns)
 
     # the graph's as its batch smoother used them (with the rejected observations it placed)
     pairs_ = (smoothed or run_).associations
@@ -559,11 +586,14 @@ def backend_result(
         landmarks=len(est.landmark_ids),
         landmark_rmse_m=rigid_fit_rmse(est_pts, ref_pts),
         median_nees=nees,
+        mean_nees=mean_nees,
         correct_fraction=math.nan if scores is None else float(scores.right_fraction or 0.0),
         real_time_factor=duration_s / elapsed if elapsed > 0 else math.inf,
         rejected=sum(o.decision is Decision.REJECTED for o in outcomes),
         matched=sum(o.decision is Decision.MATCHED for o in outcomes),
         failed_updates=len(run_.rejected_updates),
+        episodes=episodes,
+        created_in_episode=created,
     )
 
 
@@ -619,7 +649,7 @@ def section_fit(data: Path, robot: int, params: RunConfig) -> None:
 
 
 def section_data(data: Path, robots: Sequence[int], params: RunConfig) -> None:
-    print("== data: Dataset 6 per robot (times relative to the first Vicon stamp)")
+    print(f"== data: {data.name} per robot (times relative to the first Vicon stamp)")
     rows, rrows = [], []
     for n in robots:
         t0 = time.perf_counter()
@@ -751,7 +781,7 @@ def section_backends(
     robots: Sequence[int],
     runs: Sequence[tuple[str, str]],
     params: Path | None = None,
-) -> None:
+) -> list[tuple[int, BackendResult]]:
     print("== back ends: ATE RMSE at the Vicon stamps, no alignment, and median NEES (as in")
     print("   metrics.json); landmark RMSE after a rigid 2-D fit; 'right' = associations to the")
     print("   true landmark (majority owner)")
@@ -770,26 +800,48 @@ def section_backends(
                     f"landmarks {res.landmarks}  map {res.landmark_rmse_m:.3f} m  "
                     f"NEES {_fmt(res.median_nees, 2)}  "
                     f"right {_fmt(100 * res.correct_fraction, 1)} %  "
-                    f"x{res.real_time_factor:.0f} real time  failed updates {res.failed_updates}",
+                    f"x{res.real_time_factor:.0f} real time  failed updates {res.failed_updates}"
+                    f"  episodes {_count(res.episodes)} (new landmarks in them "
+                    f"{_count(res.created_in_episode)})",
                     flush=True,
                 )
     print()
     print_table(
         [
             "robot", "backend", "association", "ATE m", "landmarks", "map RMSE m", "median NEES",
-            "right %", "matched", "rejected", "failed", "x real time",
+            "mean NEES", "right %", "matched", "rejected", "failed", "episodes", "new in ep.",
+            "x real time",
         ],
         [
             [
                 str(n), r.backend, r.association, _fmt(r.ate_m), str(r.landmarks),
-                _fmt(r.landmark_rmse_m), _fmt(r.median_nees, 2), _fmt(100 * r.correct_fraction, 1),
-                str(r.matched), str(r.rejected), str(r.failed_updates),
+                _fmt(r.landmark_rmse_m), _fmt(r.median_nees, 2), _fmt(r.mean_nees, 2),
+                _fmt(100 * r.correct_fraction, 1), str(r.matched), str(r.rejected),
+                str(r.failed_updates), _count(r.episodes), _count(r.created_in_episode),
                 f"{r.real_time_factor:.0f}",
             ]
             for n, r in results
         ],
     )
     print()
+    print_summary(results, runs)
+    print()
+    print("== README tables (Markdown)")
+    shipped = run_configuration(data, robots[0])
+    print(f"back-end options: ekf {shipped.ekf}, graph {shipped.graph}, {shipped.keyframes}")
+    print()
+    print(markdown_tables(results))
+    return results
+
+
+def _count(value: int | None) -> str:
+    return "-" if value is None else str(value)
+
+
+def print_summary(
+    results: Sequence[tuple[int, BackendResult]], runs: Sequence[tuple[str, str]]
+) -> None:
+    """The summary over robots (median, worst) per back end and association."""
     print("summary over robots (median, worst)")
     rows = []
     for kind, association in runs:
@@ -817,17 +869,11 @@ def section_backends(
         ],
         rows,
     )
-    print()
-    print("== README tables (Markdown)")
-    shipped = run_configuration(DEFAULT_DATA, 1)
-    print(f"back-end options: ekf {shipped.ekf}, graph {shipped.graph}, {shipped.keyframes}")
-    print()
-    print(markdown_tables(results))
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--data", type=Path, default=DEFAULT_DATA)
+    parser.add_argument("--data", type=Path, nargs="+", default=[DEFAULT_DATA])
     parser.add_argument("--robots", type=int, nargs="*", default=None)
     parser.add_argument("--fit-robot", type=int, default=3)
     parser.add_argument("--params", type=Path, default=None)
@@ -837,19 +883,31 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--runs", nargs="*", default=None, help="backend:association pairs (default: all six)"
     )
     args = parser.parse_args(argv)
-    if not args.data.is_dir():
-        print(f"no dataset at {args.data}", file=sys.stderr)
-        return 2
-    robots = args.robots or mrclam_robots(args.data)
-    params = run_configuration(args.data, robots[0], args.params)
-    if not args.no_fit:
-        section_fit(args.data, args.fit_robot, params)
+    for data in args.data:
+        if not data.is_dir():
+            print(f"no dataset at {data}", file=sys.stderr)
+            return 2
+    runs = RUNS if args.runs is None else [tuple(r.split(":")) for r in args.runs]
+    everything: list[tuple[int, BackendResult]] = []
+    for data in args.data:
+        print(f"==== dataset {data.name}")
+        robots = args.robots or mrclam_robots(data)
+        params = run_configuration(data, robots[0], args.params)
+        truth = read_mrclam(data, robots[0]).metadata["truth_span_ns"] is not None
+        if not truth:
+            print("(no robot ground truth: no fit or data section; no ATE or NEES below)")
+        if truth and not args.no_fit and args.fit_robot in robots:
+            section_fit(data, args.fit_robot, params)
+            print()
+        if truth:
+            section_data(data, robots, params)
+        if not args.no_backends:
+            print()
+            everything += section_backends(data, robots, runs, args.params)
         print()
-    section_data(args.data, robots, params)
-    if not args.no_backends:
-        print()
-        runs = RUNS if args.runs is None else [tuple(r.split(":")) for r in args.runs]
-        section_backends(args.data, robots, runs, args.params)
+    if len(args.data) > 1 and everything:
+        print(f"==== every dataset ({', '.join(d.name for d in args.data)})")
+        print_summary(everything, runs)
     return 0
 
 

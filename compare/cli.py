@@ -216,6 +216,12 @@ def _robots(a: argparse.Namespace) -> list[tuple[Path | None, int | None]]:
         robot = int(a.robot)
     except ValueError:
         raise ConfigError(f"--robot: expected a robot number or 'all', got {a.robot!r}") from None
+    if len(folders) > 1:  # refused before any run, not after the first folder's
+        from twinslam.frontend.sources.mrclam import mrclam_robots
+
+        for f in folders:
+            if robot not in mrclam_robots(f):
+                raise ConfigError(f"--robot {robot}: {f} has no Robot{robot} files")
     return [(f, robot) for f in folders]
 
 

@@ -199,12 +199,10 @@ class StateGaussian:
             p_mr[...] = p_mr @ f_x.T
 
     def inflate_robot(self, k: float) -> None:
-        """``Sigma <- D Sigma D`` with ``D = diag(sqrt(k) I_3, I_2m)``: ``Sigma_rr`` times ``k``,
-        the robot-landmark cross terms times ``sqrt(k)`` (a congruence: ``Sigma`` stays positive
-        semi-definite and the correlations are kept); ``k >= 1``."""
-        n = self.dim
+        """``Sigma_rr <- k Sigma_rr`` (``k >= 1``), the cross terms unchanged: the same as
+        process noise ``(k - 1) Sigma_rr`` added to the robot alone, so ``Sigma`` stays
+        positive semi-definite (the sum of two such matrices)."""
         self._p[:3, :3] *= k
-        self._p[3:n, :3] *= math.sqrt(k)
 
     def downdate(self, w: FloatArray) -> None:
         """``Sigma <- Sigma - W W^T`` in place (``W`` is ``(n, k)``), lower triangle, by BLAS

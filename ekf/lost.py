@@ -6,19 +6,21 @@ is above its chi-square band: the innovations are larger than ``S`` admits, so t
 covariance is too small for its error (Bar-Shalom, Li & Kirubarajan, 2001, section 5.4.2).
 During an episode :class:`LostFilter` acts, in this order, at every batch:
 
-1. **Inflate the robot's covariance to what the innovations say.**  At the test that opened the
-   episode (and at every later test of a fresh window still above the band) the robot's rows
-   and columns of ``Sigma`` are scaled by ``sqrt(k)``, ``k = mean NIS / mean dof`` of the
-   window (clipped to ``[1, max_inflation]``)::
+1. **Inflate the robot's covariance to what the innovations say.**  At the test that opened
+   the episode (and at every later test of a fresh window still above the band) the robot's
+   block of ``Sigma`` is multiplied by ``k = mean NIS / mean dof`` of the window (clipped to
+   ``[1, max_inflation]``)::
 
-       Sigma <- D Sigma D,   D = diag(sqrt(k), sqrt(k), sqrt(k), 1, ..., 1)
+       Sigma_rr <- k Sigma_rr        (the robot-landmark cross terms unchanged)
 
-   so ``Sigma_rr`` grows by ``k`` and the robot-landmark cross terms by ``sqrt(k)``: the
-   correlations are kept and ``Sigma`` stays positive semi-definite (a congruence).  Were the
-   innovation covariance the robot's alone, ``S = H_r Sigma_rr H_r^T``, the window's NIS would
-   fall by ``k`` to its dof; with the landmarks' and the sensor's share in ``S`` it falls by
-   less, and the next fresh window decides whether to inflate again.  The window is restarted
-   after each inflation.
+   which is process noise ``(k - 1) Sigma_rr`` on the robot alone, as an unmodelled motion (a
+   slip, a shove) is: the robot is uncertain against a map that did not move, so its
+   correlation with the map falls and ``Sigma`` stays positive semi-definite.  (Scaling the
+   robot's rows and columns instead would keep the correlations, and the next updates would
+   drag the map along with the robot.)  Were the innovation covariance the robot's alone,
+   ``S = H_r Sigma_rr H_r^T``, the window's NIS would fall by ``k`` to its dof; with the
+   landmarks' and the sensor's share in ``S`` it falls by less, and the next fresh window
+   decides whether to inflate again.  The window is restarted after each inflation.
 2. **Widen the gates' search.**  Every gate of the association policy is on ``d2`` against
    ``S``; with the inflated ``Sigma_rr`` the same ``d2`` threshold reaches farther in metres, in
    proportion to ``sqrt(k)`` along the robot's share of ``S``.  No gate threshold is changed.
@@ -26,17 +28,17 @@ During an episode :class:`LostFilter` acts, in this order, at every batch:
    instead (counted ``landmarks_withheld``): a landmark placed from a pose the filter cannot
    trust would enter the map with the pose's error and a covariance too small for it.
 4. **Re-localise against the map with a joint test.**  The batch's matched observations are
-   tested together: ``D2(k) = y^T (H D_k Sigma D_k H^T + R)^-1 y`` over the stacked
-   innovations, the joint compatibility of Neira & Tardos (IEEE T-RA 17(6), 2001), against
-   ``chi2.ppf(joint_confidence, 2 n)``.  A batch that passes is applied as it is
-   (``joint_passed``).  One that
-   fails at ``k = 1`` inflates the robot's covariance by the smallest ``k`` of ``2, 4, ...`` up
-   to ``max_inflation`` that brings ``D2(k)`` to its expectation ``2 n`` (``max_inflation`` if
-   none does but that one passes the gate), and is then applied: the map, jointly, says how far
-   off the robot's belief is (``relocalisations``).  A batch that no ``k`` makes jointly compatible is not applied (its
+   tested together, ``D2(k) = y^T (H Sigma_k H^T + R)^-1 y`` over the stacked innovations
+   (``Sigma_k``: the robot block times ``k``), the joint compatibility of Neira & Tardos
+   (IEEE T-RA 17(6), 2001), against ``g = chi2.ppf(joint_confidence, 2 n)``.  A batch with
+   ``D2(1) <= g`` is applied as it is (``joint_passed``).  One that fails inflates the robot's
+   covariance by the smallest ``k`` of ``2, 4, ...`` up to ``max_inflation`` that brings
+   ``D2(k)`` to its expectation ``2 n`` (``max_inflation`` if none does but that one passes
+   the gate) and is then applied: the map, jointly, says how far off the robot's belief is
+   (``relocalisations``).  A batch that fails even at ``max_inflation`` is not applied (its
    matches are ``REJECTED``, ``batches_refused``): individually gated matches may be jointly
-   wrong when the pose is off.  The test's Jacobians are the textbook ones at the current mean
-   (the update then takes the filter's own, :mod:`twinslam.ekf.linearisation`).
+   wrong when the pose is off.  The test's Jacobians are the textbook ones at the current
+   mean (the update then takes the filter's own, :mod:`twinslam.ekf.linearisation`).
 
 The episode closes when a fresh window is back inside the band; the filter then runs as
 before.  With ``actions`` off the monitor only reports.
@@ -181,7 +183,8 @@ class LostFilter:
         self, obs: Observations, matched: Sequence[Association], index_of: Mapping[int, int]
     ) -> float | None:
         """The inflation of the robot's covariance block (:meth:`StateGaussian.inflate_robot`)
-        the batch's matches ask for, with ``D2(k) = y^T (H D_k Sigma D_k H^T + R)^-1 y`` and the
+        the batch's matches ask for, with ``D2(k) = y^T (H Sigma_k H^T + R)^-1 y`` (``Sigma_k``:
+        the robot block times ``k``) and the
         joint gate ``g = chi2.ppf(joint_confidence, 2 n)``: ``1`` when ``D2(1) <= g``; else the
         smallest ``k`` of ``2, 4, ..., max_inflation`` with ``D2(k)`` at most its expectation
         ``2 n``; else ``max_inflation`` if ``D2`` passes the gate there; ``None`` (not jointly
@@ -208,11 +211,11 @@ class LostFilter:
         p = st.block(cols)
         gate = float(chi2.ppf(self.config.joint_confidence, 2 * n))
 
+        base = h @ p @ h.T + r
+        robot = h[:, :3] @ p[:3, :3] @ h[:, :3].T  # the robot block's share of H Sigma H^T
+
         def joint_d2(k: float) -> float:
-            d = np.ones(3 + 2 * n)
-            d[:3] = math.sqrt(k)
-            hd = h * d
-            s = hd @ p @ hd.T + r
+            s = base + (k - 1.0) * robot
             try:
                 return float(y @ np.linalg.solve(0.5 * (s + s.T), y))
             except np.linalg.LinAlgError:
