@@ -781,6 +781,7 @@ def section_backends(
     robots: Sequence[int],
     runs: Sequence[tuple[str, str]],
     params: Path | None = None,
+    workers: int = 1,
 ) -> list[tuple[int, BackendResult]]:
     print("== back ends: ATE RMSE at the Vicon stamps, no alignment, and median NEES (as in")
     print("   metrics.json); landmark RMSE after a rigid 2-D fit; 'right' = associations to the")
@@ -790,21 +791,27 @@ def section_backends(
     # before slowed later ones (robot 5's EKF + jcbb ran at 285x after 29 other passes, 376x
     # after the other robots' EKF + jcbb passes alone)
     spawn = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=1, mp_context=spawn, max_tasks_per_child=1) as pool:
-        for n in robots:
-            for kind, association in runs:
-                res = pool.submit(one_pass, data, n, kind, association, params).result()
-                results.append((n, res))
-                print(
-                    f"   robot {n} {kind:5s} {association:11s} ATE {res.ate_m:.3f} m  "
-                    f"landmarks {res.landmarks}  map {res.landmark_rmse_m:.3f} m  "
-                    f"NEES {_fmt(res.median_nees, 2)}  "
-                    f"right {_fmt(100 * res.correct_fraction, 1)} %  "
-                    f"x{res.real_time_factor:.0f} real time  failed updates {res.failed_updates}"
-                    f"  episodes {_count(res.episodes)} (new landmarks in them "
-                    f"{_count(res.created_in_episode)})",
-                    flush=True,
-                )
+    with ProcessPoolExecutor(
+        max_workers=workers, mp_context=spawn, max_tasks_per_child=1
+    ) as pool:
+        futures = [
+            (n, kind, association, pool.submit(one_pass, data, n, kind, association, params))
+            for n in robots
+            for kind, association in runs
+        ]
+        for n, kind, association, future in futures:
+            res = future.result()
+            results.append((n, res))
+            print(
+                f"   robot {n} {kind:5s} {association:11s} ATE {res.ate_m:.3f} m  "
+                f"landmarks {res.landmarks}  map {res.landmark_rmse_m:.3f} m  "
+                f"NEES {_fmt(res.median_nees, 2)}  "
+                f"right {_fmt(100 * res.correct_fraction, 1)} %  "
+                f"x{res.real_time_factor:.0f} real time  failed updates {res.failed_updates}"
+                f"  episodes {_count(res.episodes)} (new landmarks in them "
+                f"{_count(res.created_in_episode)})",
+                flush=True,
+            )
     print()
     print_table(
         [
@@ -882,6 +889,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--runs", nargs="*", default=None, help="backend:association pairs (default: all six)"
     )
+    parser.add_argument(
+        "--workers", type=int, default=1,
+        help="passes run at once (1: each alone, for its runtime; more: faster, slower passes)",
+    )
     args = parser.parse_args(argv)
     for data in args.data:
         if not data.is_dir():
@@ -903,7 +914,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             section_data(data, robots, params)
         if not args.no_backends:
             print()
-            everything += section_backends(data, robots, runs, args.params)
+            everything += section_backends(data, robots, runs, args.params, args.workers)
         print()
     if len(args.data) > 1 and everything:
         print(f"==== every dataset ({', '.join(d.name for d in args.data)})")

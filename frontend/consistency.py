@@ -67,7 +67,7 @@ class ConsistencyConfig:
     """
 
     enabled: bool = True
-    window_s: float = 10.0
+    window_s: float = 5.0
     min_updates: int = 20
     confidence: float = 0.9999
 
