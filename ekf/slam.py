@@ -78,7 +78,8 @@ log = logging.getLogger(__name__)
 
 class EkfSlam:
     """EKF SLAM with range-bearing point landmarks; implements the front end's ``Backend`` and
-    the capabilities ``HeadingUpdates`` and ``Diagnostics``.
+    the capabilities ``HeadingUpdates``, ``Diagnostics`` and ``ConsistencyReport`` (its NIS
+    monitor; during an inconsistency episode the filter acts as :mod:`twinslam.ekf.lost` says).
 
     ``initial_pose`` is ``T_map_base`` at the start with covariance ``initial_cov`` (3x3, world
     frame, positive semi-definite); ``policy`` is the association policy asked at every update

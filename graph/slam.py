@@ -91,7 +91,8 @@ log = logging.getLogger(__name__)
 
 class GraphSlam:
     """iSAM2 landmark graph implementing the :class:`~twinslam.frontend.backend.Backend` protocol
-    and the ``HeadingUpdates`` and ``Smoother`` capabilities.
+    and the ``HeadingUpdates``, ``Smoother`` and ``ConsistencyReport`` capabilities (the last:
+    its landmark factors' normalised residuals, :mod:`twinslam.graph.residuals`, report only).
 
     ``initial_cov`` is the world-frame ``[x, y, theta]`` covariance of ``initial_pose`` (the
     same the EKF starts from; positive semi-definite, zero variances floored at

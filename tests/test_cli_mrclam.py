@@ -55,7 +55,9 @@ def test_every_robot_of_several_folders_and_a_summary_per_dataset_and_overall(
     assert all(r["episodes"] is not None for r in overall if r["estimator"] == "ekf")
     table = (out / "summary.md").read_text()
     assert table.startswith("| dataset | robot | estimator |")
-    assert f"{one.name}:" in table and f"{two.name}:" in table and "every dataset:" in table
+    assert f"{one.name}:" in table
+    assert f"{two.name}:" in table
+    assert "every dataset:" in table
     assert "== every dataset" in stdout
 
 
@@ -79,16 +81,20 @@ def test_a_folder_without_that_robot_or_given_twice_is_refused(
 ) -> None:
     one, two = _datasets(tmp_path)
     code, _, err = _run(["run", "--mrclam", str(one), str(one), "--robot", "all"], capsys)
-    assert code == 2 and "given twice" in err
+    assert code == 2
+    assert "given twice" in err
     code, _, err = _run(
         ["run", "--mrclam", str(one), str(two), "--robot", "2", *FAST,
          "--out", str(tmp_path / "r2")],
         capsys,
     )
-    assert code == 2 and "Robot2" in err and two.name in err
+    assert code == 2
+    assert "Robot2" in err
+    assert two.name in err
     code, _, err = _run(
         ["run", "--mrclam", str(one), str(two), "--robot", "1",
          "--export-bag", str(tmp_path / "x.mcap")],
         capsys,
     )
-    assert code == 2 and "--export-bag writes one run" in err
+    assert code == 2
+    assert "--export-bag writes one run" in err

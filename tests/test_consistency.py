@@ -36,13 +36,18 @@ def _feed(
 
 @pytest.mark.parametrize("seed", [0, 1, 2, 3])
 def test_a_consistent_stream_opens_no_episode(seed: int) -> None:
-    monitor = ConsistencyMonitor(ConsistencyConfig())
+    config = ConsistencyConfig()
+    monitor = ConsistencyMonitor(config)
     _feed(monitor, np.random.default_rng(seed), 1000.0)
     record = monitor.record()
     assert record.tests > 3900
     assert record.episodes == ()
     assert record.above == 0
-    assert record.max_ratio is not None and 1.0 < record.max_ratio < 1.6
+    # every window holds >= min_updates of 2 dof, and upper(D) / D falls with D
+    smallest = 2 * config.min_updates
+    bound = chi2.ppf(0.5 * (1 + config.confidence), smallest) / smallest
+    assert record.max_ratio is not None
+    assert 1.0 < record.max_ratio < bound
 
 
 def test_an_inconsistent_stretch_opens_one_episode_and_it_closes_after() -> None:
@@ -56,8 +61,10 @@ def test_an_inconsistent_stretch_opens_one_episode_and_it_closes_after() -> None
     (episode,) = monitor.episodes
     start_s, end_s = episode.start_ns / 1e9, episode.as_dict(0)["end_s"]
     assert 100.0 < start_s < 105.0  # within the first seconds of the stretch
-    assert isinstance(end_s, float) and 130.0 < end_s < 130.0 + config.window_s + 1.0
-    assert episode.trigger.above and episode.peak_ratio > 2.0
+    assert isinstance(end_s, float)
+    assert 130.0 < end_s < 130.0 + config.window_s + 1.0
+    assert episode.trigger.above
+    assert episode.peak_ratio > 2.0
     assert monitor.episode is None
 
 
@@ -67,16 +74,20 @@ def test_the_band_is_the_chi_square_of_the_summed_dof() -> None:
     assert monitor.add(1_000_000_000, [(1.0, 2), (2.0, 2)]) is None  # two updates: no test
     test = monitor.add(2_000_000_000, [(3.0, 2), (10.0, 1)])
     assert test is not None
-    assert test.total == pytest.approx(16.0) and test.dof == 7 and test.count == 4
+    assert test.total == pytest.approx(16.0)
+    assert test.dof == 7
+    assert test.count == 4
     assert test.lower == pytest.approx(chi2.ppf(0.005, 7))
     assert test.upper == pytest.approx(chi2.ppf(0.995, 7))
     # 5 s later the first batch has left the window
     test = monitor.add(6_500_000_000, [(0.5, 2)])
-    assert test is not None and test.total == pytest.approx(13.5) and test.dof == 5
+    assert test is not None
+    assert test.total == pytest.approx(13.5)
+    assert test.dof == 5
 
 
 @pytest.mark.parametrize(
-    "field, value",
+    ("field", "value"),
     [("window_s", 0.0), ("min_updates", 0), ("confidence", 1.0), ("confidence", 0.0)],
 )
 def test_bad_monitor_settings_are_refused(field: str, value: float) -> None:
@@ -204,7 +215,8 @@ def test_a_shoved_robot_reports_episodes_and_maps_nothing_during_them(tmp_path: 
     assert first["trigger_sum"] > first["trigger_upper"]
     assert first["actions"]["inflations"] >= 1
     saved = (out / "config.yaml").read_text()
-    assert "consistency:" in saved and "lost:" in saved
+    assert "consistency:" in saved
+    assert "lost:" in saved
     run = evaluation.run
     record = run.estimators["ekf"].consistency
     assert record is not None
