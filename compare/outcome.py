@@ -7,6 +7,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from twinslam.frontend.consistency import ConsistencyRecord
 from twinslam.frontend.se2 import Pose2
 from twinslam.frontend.types import (
     Estimate,
@@ -51,6 +52,8 @@ class EstimatorRun:
     #: measurement noise fitted from the matched innovations beside the configured one, per
     #: landmark kind (:mod:`twinslam.compare.innovation_noise`)
     innovation_noise: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    #: the back end's consistency monitor (:class:`ConsistencyReport`), ``None`` without one
+    consistency: ConsistencyRecord | None = None
 
     @property
     def ok(self) -> bool:

@@ -198,6 +198,12 @@ class StateGaussian:
             p_mr = self._p[3:n, :3]
             p_mr[...] = p_mr @ f_x.T
 
+    def inflate_robot(self, k: float) -> None:
+        """``Sigma_rr <- k Sigma_rr`` (``k >= 1``), the cross terms unchanged: the same as
+        process noise ``(k - 1) Sigma_rr`` added to the robot alone, so ``Sigma`` stays
+        positive semi-definite (the sum of two such matrices)."""
+        self._p[:3, :3] *= k
+
     def downdate(self, w: FloatArray) -> None:
         """``Sigma <- Sigma - W W^T`` in place (``W`` is ``(n, k)``), lower triangle, by BLAS
         where the matrix is large enough (:func:`twinslam.ekf._blas.downdate_lower`)."""

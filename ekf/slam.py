@@ -49,6 +49,7 @@ from twinslam.ekf.covariance import StateGaussian, check_pose_covariance
 from twinslam.ekf.errors import EkfError, EkfInputError
 from twinslam.ekf.iterated import IteratedUpdate
 from twinslam.ekf.linearisation import make_linearisation
+from twinslam.ekf.lost import LostFilter
 from twinslam.ekf.merging import DuplicateMerger
 from twinslam.ekf.mixture import AmbiguousUpdate, MixtureUpdate, RejectAmbiguous
 from twinslam.frontend.association import AssociationPolicy, LandmarkBelief
@@ -56,6 +57,7 @@ from twinslam.frontend.association.belief import LandmarkKinds
 from twinslam.frontend.association.duplicates import merge_diagnostics
 from twinslam.frontend.backend import diagnostics_of
 from twinslam.frontend.checks import require_finite, require_positive
+from twinslam.frontend.consistency import ConsistencyRecord
 from twinslam.frontend.lines import HeadingObservation
 from twinslam.frontend.se2 import Pose2, wrap_angle
 from twinslam.frontend.types import (
@@ -78,7 +80,8 @@ log = logging.getLogger(__name__)
 
 class EkfSlam:
     """EKF SLAM with range-bearing point landmarks; implements the front end's ``Backend`` and
-    the capabilities ``HeadingUpdates`` and ``Diagnostics``.
+    the capabilities ``HeadingUpdates``, ``Diagnostics`` and ``ConsistencyReport`` (its NIS
+    monitor; during an inconsistency episode the filter acts as :mod:`twinslam.ekf.lost` says).
 
     ``initial_pose`` is ``T_map_base`` at the start with covariance ``initial_cov`` (3x3, world
     frame, positive semi-definite); ``policy`` is the association policy asked at every update
@@ -149,6 +152,8 @@ class EkfSlam:
             if cfg.merge_gate_d2 is not None and policy.name != "known"
             else None
         )
+        # the consistency monitor and what the filter does when it is lost (ekf/lost.py)
+        self._lost = LostFilter(cfg.consistency, cfg.lost, self._state)
         self._ids: list[int] = []
         self._index_of: dict[int, int] = {}
         self._kinds = LandmarkKinds()
@@ -181,6 +186,11 @@ class EkfSlam:
             **diagnostics_of(self._policy),
             **(merge_diagnostics(self._merger.merges) if self._merger is not None else {}),
         }
+
+    def consistency(self) -> ConsistencyRecord:
+        """The consistency monitor's record: its window tests and inconsistency episodes
+        (:class:`~twinslam.frontend.consistency.ConsistencyReport`)."""
+        return self._lost.record()
 
     @property
     def dim(self) -> int:
@@ -330,6 +340,8 @@ class EkfSlam:
             prior = self.belief()
             associations = self._policy.associate(obs, prior)
         plan = obs.check_associations(associations, self._index_of.keys(), error=EkfInputError)
+        if self._lost.lost:
+            plan = self._lost.screen(obs, plan, self._index_of)
 
         matched = [a for a in plan if a.decision is Decision.MATCHED]
         new = [a for a in plan if a.decision is Decision.NEW]
@@ -345,6 +357,7 @@ class EkfSlam:
         outcomes.sort(key=lambda o: o.index)
         if self._merger is not None:
             self._merge_duplicates(obs.stamp_ns, outcomes)
+        self._lost.observe(obs.stamp_ns, outcomes)
 
         self._stamp_ns = obs.stamp_ns
         self._version += 1

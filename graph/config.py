@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
 from twinslam.frontend.checks import require_choice, require_nonnegative, require_positive
+from twinslam.frontend.consistency import ConsistencyConfig
 from twinslam.frontend.errors import ConfigError
 
 RobustKernel = Literal["none", "huber", "cauchy"]
@@ -58,6 +59,9 @@ class GraphConfig:
       covariance (chi-square, 2 dof) are merged by an equality factor, and the later one leaves
       the map.  ``None``: off.  Only where the graph associates itself with a policy other than
       ``known``.  The test and its pre-filter: :mod:`twinslam.frontend.association.duplicates`.
+    - ``consistency``: the sliding-window chi-square monitor of the normalised residuals of the
+      landmark factors at the estimate after each update (:mod:`twinslam.graph.residuals`);
+      report only, into ``metrics.json``.
     """
 
     keyframe_distance_m: float = 0.2
@@ -79,6 +83,7 @@ class GraphConfig:
     batch_reassociation_rounds: int = 1
     batch_recheck_matches: bool = False
     merge_gate_d2: float | None = 13.8
+    consistency: ConsistencyConfig = field(default_factory=ConsistencyConfig)
 
     def __post_init__(self) -> None:
         require_positive(
