@@ -300,7 +300,9 @@ def test_a_study_runs_on_a_scheduler_and_two_workers_started_as_processes(
 def test_an_interrupted_study_resumed_gives_the_table_of_an_uninterrupted_one(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    data = _study(seeds=4, base={**BASE, "source": {"world": "basic", "duration_s": 10.0}})
+    # enough runs that the study cannot finish between its first result and the interrupt,
+    # however loaded the machine
+    data = _study(seeds=8, base={**BASE, "source": {"world": "basic", "duration_s": 10.0}})
     path = _write(tmp_path, "s.yaml", data)
     study = load_study(path)
     cut = tmp_path / "cut"
