@@ -1038,6 +1038,7 @@ def test_initial_covariance_must_be_positive_semidefinite() -> None:
 _SEEDS = range(30)
 
 
+@pytest.mark.slow
 def test_pose_nees_over_seeds_is_inside_the_95_percent_chi_square_interval() -> None:
     """Average final-pose NEES of N independent runs: N * mean ~ chi2(3N) for a consistent filter
     (Bar-Shalom, Li & Kirubarajan, *Estimation with Applications to Tracking and Navigation*,
@@ -1060,6 +1061,7 @@ def test_pose_nees_over_seeds_is_inside_the_95_percent_chi_square_interval() -> 
     assert lo <= np.mean(all_nis) <= hi, (np.mean(all_nis), lo, hi, k)
 
 
+@pytest.mark.slow
 def test_covariance_stays_symmetric_positive_definite_over_30_minutes_of_aggressive_noise() -> None:
     """30 simulated minutes (18 000 predicts, 4 500 updates) with 5x the odometry noise, 10 cm /
     0.05 rad measurement noise and 40 landmarks, some seen rarely, some never."""
@@ -1225,7 +1227,15 @@ def _sim_nees_interval(
     return float(np.mean(nees)), float(lo), float(hi)
 
 
-@pytest.mark.parametrize("jacobians", ["current", "first_estimates", "observability_constrained"])
+@pytest.mark.parametrize(
+    "jacobians",
+    [
+        "current",
+        # the other linearisations: the same statistic, kept for make slow
+        pytest.param("first_estimates", marks=pytest.mark.slow),
+        pytest.param("observability_constrained", marks=pytest.mark.slow),
+    ],
+)
 def test_simulated_pose_nees_over_30_seeds_is_inside_the_chi_square_interval(
     jacobians: str,
 ) -> None:

@@ -70,7 +70,9 @@ def test_rplidar_bag_info_proposes_the_command_and_run_follows_the_path(
     assert saved.source.lidar_mount == (-0.032, 0.0, 0.0)
 
 
-@pytest.mark.parametrize("name", ["jackal.bag", "jackal_ros2"])
+@pytest.mark.parametrize(
+    "name", [pytest.param("jackal.bag", marks=pytest.mark.slow), "jackal_ros2"]
+)
 def test_jackal_scan_matching_beats_the_commanded_twist_against_mocap(
     tmp_path: Path, name: str
 ) -> None:
