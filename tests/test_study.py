@@ -297,10 +297,13 @@ def test_a_study_runs_on_a_scheduler_and_two_workers_started_as_processes(
         _stop(procs[::-1])
 
 
-# in make slow: on a fresh clone's CI run a SIGINT sent after the first result was once lost
-# (the study finished with exit code 0); until the CLI's interrupt handling is made robust to
-# where the signal lands, this test is not part of the default suite
-@pytest.mark.slow
+def _default_sigint() -> None:
+    """In the child before exec: SIGINT to its default, so that Python turns it into
+    KeyboardInterrupt even when the test runs in a background job, which ignores SIGINT
+    (and a child would inherit that)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_an_interrupted_study_resumed_gives_the_table_of_an_uninterrupted_one(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -316,6 +319,7 @@ def test_an_interrupted_study_resumed_gives_the_table_of_an_uninterrupted_one(
         env=env,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
+        preexec_fn=_default_sigint,
     )
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and proc.poll() is None:
