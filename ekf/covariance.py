@@ -28,8 +28,9 @@ import numpy as np
 from numpy.lib.stride_tricks import as_strided
 
 from twinslam.ekf._blas import downdate_lower
-from twinslam.ekf.errors import EkfInputError
+from twinslam.ekf.errors import EkfError, EkfInputError
 from twinslam.frontend.checks import SYMMETRY_RTOL, check_covariance
+from twinslam.frontend.se2 import wrap_angle
 from twinslam.frontend.types import FloatArray
 
 log = logging.getLogger(__name__)
@@ -203,6 +204,31 @@ class StateGaussian:
         process noise ``(k - 1) Sigma_rr`` added to the robot alone, so ``Sigma`` stays
         positive semi-definite (the sum of two such matrices)."""
         self._p[:3, :3] *= k
+
+    def update_2d(self, pht: FloatArray, s: FloatArray, y: FloatArray, what: str) -> float:
+        """The Kalman update of one 2-D measurement: ``mu <- mu + K y`` (heading wrapped) and
+        ``Sigma <- Sigma - W W^T`` with ``W = Sigma H^T L^-T``, ``S = L L^T`` by the closed-form
+        2x2 Cholesky (a LAPACK call costs more than the arithmetic), so ``K = W L^-1``;
+        ``pht`` is ``Sigma H^T`` ``(n, 2)``.  Returns ``d2 = y^T S^-1 y``; ``S`` not positive
+        definite raises :class:`EkfError` naming ``what``."""
+        s00, s10, s11 = float(s[0, 0]), float(s[1, 0]), float(s[1, 1])
+        if s00 <= 0.0:
+            raise EkfError(f"{what} is not positive definite: {s.tolist()}")
+        l00 = math.sqrt(s00)
+        l10 = s10 / l00
+        rest = s11 - l10 * l10
+        if rest <= 0.0:
+            raise EkfError(f"{what} is not positive definite: {s.tolist()}")
+        l11 = math.sqrt(rest)
+        inv_lt = np.array([[1.0 / l00, -l10 / (l00 * l11)], [0.0, 1.0 / l11]])  # L^-T
+        w = pht @ inv_lt
+        v0 = float(y[0]) / l00
+        v1 = (float(y[1]) - l10 * v0) / l11  # v = L^-1 y
+        x = self.mean
+        x += w @ np.array([v0, v1])  # K y = W L^-1 y
+        x[2] = wrap_angle(float(x[2]))
+        self.downdate(w)
+        return v0 * v0 + v1 * v1
 
     def downdate(self, w: FloatArray) -> None:
         """``Sigma <- Sigma - W W^T`` in place (``W`` is ``(n, k)``), lower triangle, by BLAS

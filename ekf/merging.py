@@ -22,15 +22,12 @@ with the copy.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable, Sequence
 
 import numpy as np
 
 from twinslam.ekf.covariance import StateGaussian
-from twinslam.ekf.errors import EkfError
 from twinslam.frontend.association.duplicates import CoObservations, Merge, duplicate_pairs
-from twinslam.frontend.se2 import wrap_angle
 from twinslam.frontend.types import FloatArray, IntArray
 
 
@@ -43,24 +40,11 @@ def constrain_equal(state: StateGaussian, a: int, b: int) -> float:
     pht = cols[:, :2] - cols[:, 2:]  # Sigma H^T, (n, 2)
     s = pht[[ea, ea + 1]] - pht[[eb, eb + 1]]  # H Sigma H^T
     s = 0.5 * (s + s.T)
-    y = x[[ea, ea + 1]] - x[[eb, eb + 1]]
-    s00, s10, s11 = float(s[0, 0]), float(s[1, 0]), float(s[1, 1])
-    if s00 <= 0.0:
-        raise EkfError(f"merge: the difference of landmarks {a} and {b} has no variance")
-    l00 = math.sqrt(s00)
-    l10 = s10 / l00
-    rest = s11 - l10 * l10
-    if rest <= 0.0:
-        raise EkfError(f"merge: the difference of landmarks {a} and {b} has no variance")
-    l11 = math.sqrt(rest)
-    inv_lt = np.array([[1.0 / l00, -l10 / (l00 * l11)], [0.0, 1.0 / l11]])  # L^-T
-    w = pht @ inv_lt
-    v0 = float(y[0]) / l00
-    v1 = (float(y[1]) - l10 * v0) / l11
-    x -= w @ np.array([v0, v1])
-    x[2] = wrap_angle(float(x[2]))
-    state.downdate(w)
-    return v0 * v0 + v1 * v1
+    # the pseudo-measurement z = 0 of l_a - l_b: innovation 0 - (l_a - l_b)
+    y = x[[eb, eb + 1]] - x[[ea, ea + 1]]
+    return state.update_2d(
+        pht, s, y, f"merge: the covariance of the difference of landmarks {a} and {b}"
+    )
 
 
 class DuplicateMerger:

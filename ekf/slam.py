@@ -474,24 +474,7 @@ class EkfSlam:
                 wrap_angle(float(obs.bearing_rad[i]) - (math.atan2(dy, dx) - th)),
             ]
         )
-        # 2x2 Cholesky S = L L^T in closed form (a LAPACK call costs more than the arithmetic).
-        s00, s10, s11 = float(s[0, 0]), float(s[1, 0]), float(s[1, 1])
-        if s00 <= 0.0:
-            raise EkfError(f"innovation covariance is not positive definite: {s.tolist()}")
-        l00 = math.sqrt(s00)
-        l10 = s10 / l00
-        rest = s11 - l10 * l10
-        if rest <= 0.0:
-            raise EkfError(f"innovation covariance is not positive definite: {s.tolist()}")
-        l11 = math.sqrt(rest)
-        inv_lt = np.array([[1.0 / l00, -l10 / (l00 * l11)], [0.0, 1.0 / l11]])  # L^-T
-        w = pht @ inv_lt  # W = Sigma H^T L^-T, so K = W L^-1 and K S K^T = W W^T
-        v0 = float(y[0]) / l00
-        v1 = (float(y[1]) - l10 * v0) / l11  # v = L^-1 y
-        x += w @ np.array([v0, v1])  # K y = W L^-1 y
-        x[2] = wrap_angle(float(x[2]))
-        st.downdate(w)
-        return y, s, v0 * v0 + v1 * v1
+        return y, s, st.update_2d(pht, s, y, "innovation covariance")
 
     def _augment(self, obs: Observations, a: Association) -> ObservationOutcome:
         """Append a landmark from observation ``a.index`` (inverse measurement model).
