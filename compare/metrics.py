@@ -41,7 +41,7 @@ from scipy.optimize import linear_sum_assignment
 from scipy.stats import chi2
 
 from twinslam.frontend.errors import InputError
-from twinslam.frontend.se2 import Pose2, wrap_angles, yaw_to_quaternion
+from twinslam.frontend.se2 import Pose2, wrap_angles, yaws_to_quaternions
 from twinslam.frontend.types import (
     NS_PER_S,
     FloatArray,
@@ -86,16 +86,26 @@ def to_evo(stamps_ns: Sequence[int] | IntArray, poses: Sequence[Pose2]) -> PoseT
 
 
 def xyt_to_evo(stamps_ns: Sequence[int] | IntArray, xyt: FloatArray) -> PoseTrajectory3D:
-    """An evo trajectory from ``(n, 3)`` rows ``[x, y, theta]``."""
+    """An evo trajectory from ``(n, 3)`` rows ``[x, y, theta]``.
+
+    Positions, quaternions and the SE(3) matrices are all given to evo, built here in one
+    vectorised pass: evo would otherwise derive the matrices pose by pose (its
+    ``quaternion_matrix``) when a metric asks for them, which cost more than the metric."""
+    xyt = np.asarray(xyt, dtype=np.float64).reshape(-1, 3)
     n = len(xyt)
+    theta = xyt[:, 2]
     xyz = np.zeros((n, 3))
     xyz[:, :2] = xyt[:, :2]
-    quat = np.zeros((n, 4))
-    for i, theta in enumerate(xyt[:, 2].tolist()):
-        qx, qy, qz, qw = yaw_to_quaternion(theta)
-        quat[i] = (qw, qx, qy, qz)
+    quat = yaws_to_quaternions(theta)[:, [3, 0, 1, 2]]  # evo's order is (w, x, y, z)
+    c, s = np.cos(theta), np.sin(theta)
+    se3 = np.zeros((n, 4, 4))
+    se3[:, 0, 0], se3[:, 0, 1], se3[:, 1, 0], se3[:, 1, 1] = c, -s, s, c
+    se3[:, 2, 2] = se3[:, 3, 3] = 1.0
+    se3[:, :2, 3] = xyt[:, :2]
     stamps_s = np.asarray(stamps_ns, dtype=np.float64) / NS_PER_S
-    return PoseTrajectory3D(positions_xyz=xyz, orientations_quat_wxyz=quat, timestamps=stamps_s)
+    return PoseTrajectory3D(
+        positions_xyz=xyz, orientations_quat_wxyz=quat, timestamps=stamps_s, poses_se3=list(se3)
+    )
 
 
 def truth_to_evo(truth: Sequence[TruthSample]) -> PoseTrajectory3D:

@@ -13,9 +13,7 @@ Why a triangle: the covariance update of a range-bearing observation is a rank-2
 one in-place BLAS pass over half the matrix (:func:`twinslam.ekf._blas.downdate_lower`) with
 symmetry holding by construction.  The prediction touches the robot rows only (O(n)).
 
-:func:`check_pose_covariance` is the fast validation of a 3x3 covariance that every prediction
-makes (its odometry step's covariance), written beside the storage because it is on the
-filter's hot path.
+:func:`check_pose_covariance` validates the 3x3 covariance of every prediction's odometry step.
 """
 
 from __future__ import annotations
@@ -29,7 +27,7 @@ from numpy.lib.stride_tricks import as_strided
 
 from twinslam.ekf._blas import downdate_lower
 from twinslam.ekf.errors import EkfError, EkfInputError
-from twinslam.frontend.checks import SYMMETRY_RTOL, check_covariance
+from twinslam.frontend.checks import check_covariance
 from twinslam.frontend.se2 import wrap_angle
 from twinslam.frontend.types import FloatArray
 
@@ -37,33 +35,10 @@ log = logging.getLogger(__name__)
 
 
 def check_pose_covariance(cov: FloatArray, what: str) -> FloatArray:
-    """A finite symmetric positive semi-definite 3x3 matrix, or :class:`EkfInputError`.
-
-    The rules are :func:`twinslam.frontend.checks.check_covariance`'s (``definite=False``).
-    Every prediction checks its step's covariance, so the accepting case is decided here in
-    scalars (finite, symmetric within ``SYMMETRY_RTOL``, and a 3x3 LDL^T of the symmetric part
-    shifted by ``1e-12`` of its scale succeeds), about ten times cheaper than the numpy
-    calls; any matrix that fails this fast test goes to ``check_covariance``, which accepts
-    it or raises with the reason."""
-    c = np.asarray(cov, dtype=np.float64)
-    if c.shape == (3, 3):
-        (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = c.tolist()
-        values = (a00, a01, a02, a10, a11, a12, a20, a21, a22)
-        if all(math.isfinite(v) for v in values):
-            scale = max(max(abs(v) for v in values), 1e-300)
-            tol = SYMMETRY_RTOL * scale
-            if abs(a01 - a10) <= tol and abs(a02 - a20) <= tol and abs(a12 - a21) <= tol:
-                s01, s02, s12 = 0.5 * (a01 + a10), 0.5 * (a02 + a20), 0.5 * (a12 + a21)
-                shift = 1e-12 * scale
-                d0 = a00 + shift
-                if d0 > 0.0:
-                    l10, l20 = s01 / d0, s02 / d0
-                    d1 = a11 + shift - l10 * s01
-                    if d1 > 0.0:
-                        r12 = s12 - l20 * s01
-                        if a22 + shift - l20 * s02 - r12 * r12 / d1 > 0.0:
-                            return c
-    return check_covariance(c, 3, what, definite=False, error=EkfInputError)
+    """A finite symmetric positive semi-definite 3x3 matrix, or :class:`EkfInputError`
+    (:func:`twinslam.frontend.checks.check_covariance`, whose 3x3 accepting case is decided in
+    scalars because every prediction makes this check)."""
+    return check_covariance(cov, 3, what, definite=False, error=EkfInputError)
 
 
 class StateGaussian:

@@ -74,6 +74,36 @@ def require_fraction(
             raise error(f"{_field(owner, name)} must be in {interval}, got {value!r}")
 
 
+def _accepts_psd_3x3(c: FloatArray) -> bool:
+    """The accepting case of :func:`check_covariance` for a 3x3 positive semi-definite matrix,
+    decided in scalars.
+
+    Every odometry step of every back end carries a 3x3 covariance, so this runs thousands of
+    times a run: finite, symmetric within ``SYMMETRY_RTOL``, and a 3x3 LDL^T of the symmetric
+    part shifted by ``1e-12`` of its scale succeeds, about ten times cheaper than the numpy
+    calls.  ``False`` only means "not decided here": the general checks then accept the matrix
+    or raise with the reason."""
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = c.tolist()
+    values = (a00, a01, a02, a10, a11, a12, a20, a21, a22)
+    if not all(math.isfinite(v) for v in values):
+        return False
+    scale = max(max(abs(v) for v in values), 1e-300)
+    tol = SYMMETRY_RTOL * scale
+    if abs(a01 - a10) > tol or abs(a02 - a20) > tol or abs(a12 - a21) > tol:
+        return False
+    s01, s02, s12 = 0.5 * (a01 + a10), 0.5 * (a02 + a20), 0.5 * (a12 + a21)
+    shift = 1e-12 * scale
+    d0 = a00 + shift
+    if d0 <= 0.0:
+        return False
+    l10, l20 = s01 / d0, s02 / d0
+    d1 = a11 + shift - l10 * s01
+    if d1 <= 0.0:
+        return False
+    r12 = s12 - l20 * s01
+    return bool(a22 + shift - l20 * s02 - r12 * r12 / d1 > 0.0)
+
+
 def check_covariance(
     cov: Any, n: int, what: str, *, definite: bool = True,
     error: type[TwinslamError] = ConfigError,
@@ -81,6 +111,8 @@ def check_covariance(
     """An ``n x n`` covariance: finite, symmetric, positive definite (semi-definite with
     ``definite=False``).  Returns the float64 array; raises ``error`` naming ``what``."""
     c = np.asarray(cov, dtype=np.float64)
+    if n == 3 and not definite and c.shape == (3, 3) and _accepts_psd_3x3(c):
+        return c
     if c.shape != (n, n):
         raise error(f"{what}: covariance must be {n}x{n}, got shape {c.shape}")
     if not np.all(np.isfinite(c)):

@@ -190,9 +190,18 @@ def log_pose(pose: Pose2) -> Twist2D:
 
 
 def yaw_to_quaternion(theta: float) -> tuple[float, float, float, float]:
-    """The one place a planar heading becomes a quaternion ``(x, y, z, w)`` about +z."""
+    """The one place a planar heading becomes a quaternion ``(x, y, z, w)`` about +z
+    (:func:`yaws_to_quaternions` for an array)."""
     half = 0.5 * theta
     return (0.0, 0.0, math.sin(half), math.cos(half))
+
+
+def yaws_to_quaternions(theta: FloatArray) -> FloatArray:
+    """:func:`yaw_to_quaternion` of every heading: ``(n, 4)`` rows ``(x, y, z, w)``."""
+    half = 0.5 * np.asarray(theta, dtype=np.float64).reshape(-1)
+    out = np.zeros((len(half), 4))
+    out[:, 2], out[:, 3] = np.sin(half), np.cos(half)
+    return out
 
 
 def quaternion_to_yaw(x: float, y: float, z: float, w: float) -> float:

@@ -29,7 +29,12 @@ import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import L
 
-from twinslam.frontend.association.duplicates import CoObservations, Merge, duplicate_pairs
+from twinslam.frontend.association.duplicates import (
+    CoObservations,
+    Merge,
+    duplicate_pairs,
+    may_pair,
+)
 from twinslam.frontend.types import FloatArray, IntArray
 
 #: Standard deviation [m] of the equality factor between a landmark and its copy.
@@ -70,7 +75,9 @@ class GraphMerger:
         """The duplicate pairs among the active landmarks of the indices ``near``, by landmark
         index (kept first)."""
         active = sorted(set(near) - set(self.merged))
-        if len(active) < 2:
+        sub_kinds = None if kinds is None else kinds[active]
+        ids = np.array([landmark_ids[j] for j in active], dtype=np.int64)
+        if not may_pair(ids.tolist(), self._co, None if sub_kinds is None else sub_kinds.tolist()):
             return []
         positions = np.array([isam.calculateEstimatePoint2(L(j)) for j in active])
         joint = isam.jointMarginalCovariance([L(j) for j in active])
@@ -79,8 +86,6 @@ class GraphMerger:
         def cross(pairs: Sequence[tuple[int, int]]) -> list[FloatArray]:
             return [np.asarray(joint.at(L(active[a]), L(active[b]))) for a, b in pairs]
 
-        ids = np.array([landmark_ids[j] for j in active], dtype=np.int64)
-        sub_kinds = None if kinds is None else kinds[active]
         found = duplicate_pairs(
             ids, positions, covs, cross, gate_d2=self.gate_d2, co=self._co, kinds=sub_kinds
         )

@@ -33,7 +33,7 @@ from twinslam.frontend.association import (
     LandmarkBelief,
     make_policy,
 )
-from twinslam.frontend.checks import check_covariance
+from twinslam.frontend.checks import SYMMETRY_RTOL, _accepts_psd_3x3
 from twinslam.frontend.cylinders import CylinderDetector, DetectorConfig
 from twinslam.frontend.errors import ConfigError, InputError
 from twinslam.frontend.measurements import observations_from_landmarks
@@ -615,14 +615,23 @@ def test_state_gaussian_reads_full_rows_and_blocks_from_its_lower_triangle() -> 
         np.eye(2),
     ],
 )
-def test_fast_pose_covariance_check_decides_as_the_shared_check(cov: FloatArray) -> None:
-    try:
-        check_covariance(cov, 3, "cov", definite=False, error=EkfInputError)
-    except EkfInputError:
+def test_fast_pose_covariance_check_decides_as_the_general_rules(cov: FloatArray) -> None:
+    """The scalar 3x3 accepting path of ``check_covariance`` accepts exactly what the general
+    rules (shape, finite, symmetric, eigenvalues >= -1e-12 of the scale) accept."""
+    c = np.asarray(cov, dtype=np.float64)
+    general = (
+        c.shape == (3, 3)
+        and bool(np.all(np.isfinite(c)))
+        and float(np.abs(c - c.T).max()) <= SYMMETRY_RTOL * max(float(np.abs(c).max()), 1e-300)
+        and float(np.linalg.eigvalsh(c).min()) >= -1e-12 * max(float(np.abs(c).max()), 1e-300)
+    )
+    fast = c.shape == (3, 3) and _accepts_psd_3x3(c)
+    assert not fast or general  # the fast path never accepts what the rules refuse
+    if general:
+        assert check_pose_covariance(cov, "cov") is not None
+    else:
         with pytest.raises(EkfInputError):
             check_pose_covariance(cov, "cov")
-    else:
-        assert check_pose_covariance(cov, "cov") is not None
 
 
 def test_capacity_grows_geometrically_and_keeps_the_state() -> None:

@@ -93,6 +93,21 @@ class CoObservations:
         self._with.setdefault(kept, set()).update(others - {kept})
 
 
+def may_pair(ids: Sequence[int], co: CoObservations, kinds: Sequence[int] | None = None) -> bool:
+    """Whether two of the landmarks ``ids`` (kinds ``kinds``) could be one: of one kind and
+    never observed together.  A back end asks this before it recovers any covariance for
+    :func:`duplicate_pairs`: in most frames every landmark near the robot was seen with every
+    other, and no covariance is needed."""
+    n = len(ids)
+    for a in range(n):
+        for b in range(a + 1, n):
+            if kinds is not None and kinds[a] != kinds[b]:
+                continue
+            if not co.together(int(ids[a]), int(ids[b])):
+                return True
+    return False
+
+
 def pair_d2(diff: FloatArray, s: FloatArray) -> float:
     """``d^T S^-1 d`` for one 2-vector and a 2x2 ``S`` (``inf`` when ``S`` is not positive
     definite: the two are then the same variable, or the covariance is broken)."""
