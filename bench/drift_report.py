@@ -8,7 +8,8 @@ Usage::
 
 For every world and seed, one pass of the comparison layer (``compare.runner.run_config``, as
 ``twinslam run --world W --seed S --sensor fake --association known --no-batch`` runs it, with
-the default EKF and graph) and, with ``--lidar``, a second pass with the lidar and ``jcbb``.
+the default EKF and graph) and, with ``--lidar``, two more passes with the lidar: ``jcbb`` and
+known association (``lidar/k``, the baseline of the jcbb pass).
 Printed per pass: EKF and graph ATE RMSE (the graph's iSAM2 trajectory, revised as it goes,
 and its online ATE: each pose as it was estimated at its time, the figure comparable with a
 filter's), EKF and graph pose NEES mean and median (3 dof), innovations each back end rejected
@@ -24,7 +25,9 @@ printed as pass/fail, against the graph's ATE both as revised and as online.
 
 Targets of the lidar + jcbb passes (loop closure under unknown association): duplicates 0 and
 spurious landmarks 0 in both back ends, and the graph's ATE <= 1.2x its ATE with known
-association on the same world and seed (the fake-sensor pass, so only with ``--lidar``).  The
+association on the same world and seed: the ``lidar/k`` pass, the same detections labelled with
+their true cylinders from the ground truth (:mod:`twinslam.compare.truth_labels`), so that the
+ratio is the association's alone.  The
 merges of landmarks mapped twice (``ekf.merge_gate_d2``, ``graph.merge_gate_d2``) are printed
 per back end (``mrg e/g``).
 
@@ -59,7 +62,13 @@ class Row:
     world: str
     seed: int
     sensor: str
+    policy: str
     values: dict[str, Any]
+
+    @property
+    def label(self) -> str:
+        """``fake``, ``lidar`` (jcbb) or ``lidar/k`` (the lidar with known association)."""
+        return self.sensor + ("/k" if self.sensor != "fake" and self.policy == "known" else "")
 
 
 def _options(sets: list[str]) -> dict[str, Any]:
@@ -81,9 +90,8 @@ def _merge(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def one(world: str, seed: int, sensor: str, sets: list[str]) -> Row:
+def one(world: str, seed: int, sensor: str, policy: str, sets: list[str]) -> Row:
     """One pass and its figures."""
-    policy = "known" if sensor == "fake" else "jcbb"
     values = _merge(
         {
             "source": {"world": world},
@@ -119,21 +127,21 @@ def one(world: str, seed: int, sensor: str, sets: list[str]) -> Row:
             "drift": e.drift.summary() if e.drift is not None else None,
             "merges": int(diag.get("merges", 0)),
         }
-    return Row(world, seed, sensor, out)
+    return Row(world, seed, sensor, policy, out)
 
 
 def print_drift_tables(rows: list[Row]) -> None:
     """The drift table of each pass (``compare.drift_table``, online estimates)."""
     print("\ndrift table (online estimates): landmark-free stretches (count, metres), error growth "
           "median [m/m], pose NEES in them, loop closures, mean correction [m]")
-    print(f"{'world':<14}{'seed':>5} {'sensor':<6}  {'estimator':<6}{'free':>5}{'m':>7}"
+    print(f"{'world':<14}{'seed':>5} {'sensor':<7} {'estimator':<6}{'free':>5}{'m':>7}"
           f"{'growth':>9}{'NEES':>7}{'closures':>9}{'corr':>8}")
     for row in rows:
         for name in ("ekf", "graph"):
             d = row.values[name].get("drift")
             if d is None:
                 continue
-            print(f"{row.world:<14}{row.seed:>5} {row.sensor:<6}  {name:<6}"
+            print(f"{row.world:<14}{row.seed:>5} {row.label:<7} {name:<6}"
                   f"{d['landmark_free_stretches']:>5}{_fmt(d['landmark_free_m'], '.1f'):>7}"
                   f"{_fmt(d['growth_per_m_median'], '.4f'):>9}"
                   f"{_fmt(d['nees_mean_landmark_free'], '.2f'):>7}{d['loop_closures']:>9}"
@@ -181,14 +189,18 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--worlds", nargs="+", default=list(WORLDS))
     parser.add_argument("--seeds", nargs="+", type=int, default=[2, 3, 4, 5, 6])
-    parser.add_argument("--lidar", action="store_true", help="also lidar + jcbb passes")
-    parser.add_argument("--lidar-only", action="store_true", help="only lidar + jcbb passes")
+    parser.add_argument("--lidar", action="store_true",
+                        help="also lidar + jcbb passes, and lidar + known as their baseline")
+    parser.add_argument("--lidar-only", action="store_true", help="only the lidar passes")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--set", dest="sets", action="append", default=[],
                         help="PATH=VALUE, an option of every run (e.g. ekf.jacobians=current)")
     args = parser.parse_args(argv)
-    sensors = ["lidar"] if args.lidar_only else ["fake", "lidar"] if args.lidar else ["fake"]
-    jobs = [(w, s, sensor) for sensor in sensors for w in args.worlds for s in args.seeds]
+    lidar = [("lidar", "known"), ("lidar", "jcbb")]
+    passes = lidar if args.lidar_only else [("fake", "known"), *lidar] if args.lidar else [
+        ("fake", "known")]
+    jobs = [(w, s, sensor, policy) for sensor, policy in passes
+            for w in args.worlds for s in args.seeds]
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         rows = list(pool.map(one, *zip(*jobs, strict=True), [args.sets] * len(jobs)))
     lo, hi = chi2_band(3)
@@ -197,23 +209,24 @@ def main(argv: list[str] | None = None) -> int:
           f"(revised / online)")
     if args.sets:
         print("options:", " ".join(args.sets))
-    header = (f"{'world':<14}{'seed':>5} {'sensor':<6}"
+    header = (f"{'world':<14}{'seed':>5} {'sensor':<7}"
               f"{'ekf ATE':>9}{'graph ATE':>10}{'g online':>9}"
               f"{'ekf NEES mean/med':>19}{'graph NEES mean/med':>21}"
               f"{'rej e/g':>9}{'iter':>6}{'lm e/g':>8}{'dup e/g':>8}{'spur e/g':>9}"
               f"{'mrg e/g':>9}  targets")
     print(f"targets (lidar + jcbb): duplicates 0 and spurious 0 in both back ends; graph ATE <= "
-          f"{KNOWN_ATE_RATIO_MAX:g}x its known-association ATE (the fake-sensor pass)")
+          f"{KNOWN_ATE_RATIO_MAX:g}x its known-association ATE (lidar/k: the same detections "
+          f"labelled from the ground truth)")
     print(header)
     passed: dict[str, int] = {}
     judged = 0
-    known_rows = {(r.world, r.seed): r for r in rows if r.sensor == "fake"}
+    known_rows = {(r.world, r.seed): r for r in rows if r.label == "lidar/k"}
     passed_u: dict[str, int] = {}
     judged_u = 0
     for row in rows:
         e, g = row.values["ekf"], row.values["graph"]
         if "error" in e or "error" in g:
-            print(f"{row.world:<14}{row.seed:>5} {row.sensor:<6} failed: "
+            print(f"{row.world:<14}{row.seed:>5} {row.label:<7} failed: "
                   f"{e.get('error') or g.get('error')}")
             continue
         verdict = ""
@@ -224,7 +237,7 @@ def main(argv: list[str] | None = None) -> int:
             for k, v in marks.items():
                 passed[k] = passed.get(k, 0) + int(v)
             verdict = " ".join(f"{k}:{'pass' if v else 'FAIL'}" for k, v in marks.items())
-        else:
+        elif row.policy == "jcbb":
             known = known_rows.get((row.world, row.seed))
             marks_u = judge_unknown(row, known)
             assert marks_u is not None
@@ -235,7 +248,7 @@ def main(argv: list[str] | None = None) -> int:
             if known is not None and "error" not in known.values["graph"]:
                 verdict += f" (graph ATE / known {g['ate'] / known.values['graph']['ate']:.2f})"
         print(
-            f"{row.world:<14}{row.seed:>5} {row.sensor:<6}"
+            f"{row.world:<14}{row.seed:>5} {row.label:<7}"
             f"{_fmt(e['ate']):>9}{_fmt(g['ate']):>10}{_fmt(g['online_ate']):>9}"
             f"{_fmt(e['nees_mean'], '.2f'):>10}/{_fmt(e['nees_median'], '.2f'):<8}"
             f"{_fmt(g['nees_mean'], '.2f'):>12}/{_fmt(g['nees_median'], '.2f'):<8}"

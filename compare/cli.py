@@ -183,10 +183,11 @@ def _check_conflicts(a: argparse.Namespace) -> None:
     ] + given_flags(a)
     if bag_only and a.bag is None:
         raise ConfigError(f"{bag_only[0]} applies to --bag only")
-    if a.association == "known" and a.sensor not in (None, "fake"):
+    simulated = a.bag is None and a.mrclam is None
+    if a.association == "known" and a.sensor not in (None, "fake") and not simulated:
         raise ConfigError(
-            f"--association known needs landmark ids, which --sensor {a.sensor} does not give "
-            "(use --sensor fake or another policy)"
+            f"--association known needs landmark ids, which --sensor {a.sensor} gives only in "
+            "simulation (use a world, --sensor fake or another policy)"
         )
     if a.sensor not in (None, "fake") and a.mrclam is not None:
         raise ConfigError(f"--sensor {a.sensor}: an MR.CLAM dataset has no lidar scans")

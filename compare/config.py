@@ -220,10 +220,11 @@ class RunConfig:
 
     def __post_init__(self) -> None:
         policy = self.association.policy
-        if policy == "known" and self.sensor != "fake":
+        if policy == "known" and self.sensor != "fake" and self.source.world is None:
             raise ConfigError(
-                f"association 'known' needs landmark ids, which sensor {self.sensor!r} does not "
-                "give: use sensor 'fake' or another association policy"
+                f"association 'known' needs landmark ids, which sensor {self.sensor!r} gives "
+                "only in simulation (labelled from the ground truth): use sensor 'fake', a "
+                "simulated world or another association policy"
             )
         if not self.backends:
             raise ConfigError("backends: name at least one of odometry, ekf, graph")

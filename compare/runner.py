@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+from functools import partial
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -21,6 +22,7 @@ import numpy as np
 from twinslam.compare.outcome import EstimatorRun, RunResult
 from twinslam.compare.sources import adapter
 from twinslam.compare.streaming import run
+from twinslam.compare.truth_labels import LabelledFrontEnd, TruthLabels
 from twinslam.frontend.association import make_policy
 from twinslam.frontend.backend import Backend
 from twinslam.frontend.conditioning import prepare
@@ -102,7 +104,9 @@ def make_backends(config: RunConfig, recording: Recording) -> list[Backend]:
 
 
 def make_frontend(config: RunConfig, recording: Recording) -> FrontEnd:
-    """The front end ``config`` describes, for ``recording`` (its robot description)."""
+    """The front end ``config`` describes, for ``recording`` (its robot description); with
+    known association and a detector sensor, its detections are labelled from the ground truth
+    (:mod:`twinslam.compare.truth_labels`)."""
     detector: Detector | None = None
     corners: CornerDetector | None = None
     if config.sensor != "fake" and not recording.of_type(ScanSample):
@@ -120,7 +124,10 @@ def make_frontend(config: RunConfig, recording: Recording) -> FrontEnd:
         if not recording.of_type(ScanSample):
             raise SourceError(f"{recording.name}: the structural compass needs scans; it has none")
         lines = LineExtractor(config.lines, recording.robot)
-    return FrontEnd(
+    labelled = config.association.policy == "known" and config.sensor != "fake"
+    cls = partial(LabelledFrontEnd, TruthLabels(recording, config.metrics.landmark_gate_m)) \
+        if labelled else FrontEnd
+    return cls(
         recording,
         sensor=config.sensor,
         wheel_noise=config.noise.wheel,
@@ -148,7 +155,7 @@ def run_config(
     config = resolve(config, rec)
     frontend = make_frontend(config, rec)
     backends = make_backends(config, rec)
-    return run(
+    result = run(
         rec,
         frontend,
         backends,
@@ -160,3 +167,11 @@ def run_config(
         progress=progress,
         compass=config.compass,
     )
+    if isinstance(frontend, LabelledFrontEnd):
+        labels = frontend.labels
+        note = (
+            f"known association: {labels.labelled} detections labelled from the ground truth, "
+            f"{labels.dropped} near no true landmark left out"
+        )
+        result = dataclasses.replace(result, notes=(*result.notes, note))
+    return result

@@ -310,6 +310,25 @@ class Observations:
         """The :class:`LandmarkKind` code of every observation."""
         return kind_codes(self.kinds, len(self))
 
+    def take(self, indices: IntArray, ids: IntArray | None = None) -> Observations:
+        """The observations ``indices`` (in that order), with ``ids`` instead of their own when
+        given (one per index)."""
+        i = np.asarray(indices, dtype=np.int64)
+
+        def pick(a: FloatArray | IntArray | None) -> Any:
+            return None if a is None else np.asarray(a)[i]
+
+        return Observations(
+            self.stamp_ns,
+            np.asarray(self.range_m, dtype=np.float64)[i],
+            np.asarray(self.bearing_rad, dtype=np.float64)[i],
+            np.asarray(self.cov, dtype=np.float64).reshape(-1, 2, 2)[i],
+            ids=pick(self.ids) if ids is None else np.asarray(ids, dtype=np.int64),
+            radius_m=pick(self.radius_m),
+            single_cov=pick(self.single_cov),
+            kinds=pick(self.kinds),
+        )
+
     @staticmethod
     def concatenate(stamp_ns: int, parts: Sequence[Observations]) -> Observations:
         """One batch of the observations of several detectors at the same stamp (kinds kept;

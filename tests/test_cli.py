@@ -51,7 +51,7 @@ def test_help_imports_no_heavy_library() -> None:
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
-        (["run", "--world", "basic", "--sensor", "lidar", "--association", "known"], "known"),
+        (["run", "--bag", "/nowhere.mcap", "--sensor", "lidar", "--association", "known"], "known"),
         (["run", "--world", "basic", "--robot", "3"], "--robot applies to --mrclam"),
         (["run", "--mrclam", "/nowhere"], "needs --robot"),
         (["run", "--world", "basic", "--scan-topic", "/scan"], "--scan-topic applies to --bag"),
@@ -61,8 +61,8 @@ def test_help_imports_no_heavy_library() -> None:
         (
             [
                 "run",
-                "--world",
-                "basic",
+                "--bag",
+                "/nowhere.mcap",
                 "--shared-association",
                 "--no-batch",
                 "--association",

@@ -114,6 +114,11 @@ class CarefulConfig:
 class AssociationConfig:
     """Which policy, and its settings.
 
+    ``policy``: ``known`` takes the landmark ids the sensor reports (the fake landmark sensor,
+    barcoded landmarks; in a simulated world a detector's cylinders, corners and door edges are
+    labelled with their true landmarks from the ground truth, :mod:`twinslam.compare.truth_labels`);
+    ``nearest``, ``mahalanobis`` and ``jcbb`` decide without ids.
+
     Gates are on the **squared** Mahalanobis distance ``d2 = y^T S^-1 y``, chi-square with 2
     degrees of freedom for a correct match (:mod:`~twinslam.frontend.association.gates`):
 
