@@ -45,22 +45,22 @@ import numpy as np
 from twinslam.frontend.checks import require_choice, require_nonnegative, require_positive
 from twinslam.frontend.errors import ConfigError
 from twinslam.frontend.hough import HoughConfig, HoughExtractor
-from twinslam.frontend.lines import (
-    LineConfig,
-    LineExtractor,
-    LineFeatures,
-    LineSegment,
-    intersection,
-    meeting,
-    to_range_bearing,
-)
-from twinslam.frontend.se2 import Pose2, wrap_angle
+from twinslam.frontend.lines import LineConfig, LineExtractor, LineFeatures, LineSegment
+from twinslam.frontend.se2 import Pose2, wrap_angles
 from twinslam.frontend.types import (
     FloatArray,
+    IntArray,
     LandmarkKind,
     Observations,
     RobotDescription,
     ScanSample,
+)
+from twinslam.frontend.vertices import (
+    Walls,
+    concave,
+    intersections,
+    meeting_pairs,
+    to_range_bearing,
 )
 
 Segmenter = Literal["split_merge", "hough"]
@@ -118,11 +118,22 @@ class CornerFeatures:
     observations: Observations
 
 
-class _Feature:
+class _Features:
+    """Feature points ``(m, 2)`` in the base frame, their covariances ``(m, 2, 2)`` and
+    :class:`LandmarkKind` codes ``(m,)``."""
+
     __slots__ = ("cov", "kind", "point")
 
-    def __init__(self, point: FloatArray, cov: FloatArray, kind: LandmarkKind) -> None:
+    def __init__(self, point: FloatArray, cov: FloatArray, kind: IntArray) -> None:
         self.point, self.cov, self.kind = point, cov, kind
+
+    @staticmethod
+    def join(*parts: _Features) -> _Features:
+        return _Features(
+            np.concatenate([p.point for p in parts]).reshape(-1, 2),
+            np.concatenate([p.cov for p in parts]).reshape(-1, 2, 2),
+            np.concatenate([p.kind for p in parts]).astype(np.int64),
+        )
 
 
 class CornerDetector:
@@ -148,83 +159,87 @@ class CornerDetector:
                ) -> CornerFeatures:
         """The features of ``scan``; ``segments`` if already extracted from it."""
         segs = self.segments(scan) if segments is None else segments
-        features = self._vertices(segs)
+        walls = Walls.of(segs)
+        features = self._vertices(walls)
         if self.config.door_edges:
-            features += self._edges(scan, segs)
+            features = _Features.join(features, self._edges(scan, walls))
         return CornerFeatures(segs, self._observations(scan, features))
-
 
     def features(self, scan: ScanSample, lines: LineFeatures) -> CornerFeatures:
         """The features from a line extraction already made of ``scan``."""
         return self.detect(scan, lines.segments)
 
     # ------------------------------------------------------------------------------------
-    def _vertices(self, segs: tuple[LineSegment, ...]) -> list[_Feature]:
+    def _vertices(self, walls: Walls) -> _Features:
         """Intersections of meeting segment pairs, concave ones corners, convex ones edges."""
-        out: list[_Feature] = []
-        gap, angle = self.lines.corner_gap_m, self.lines.corner_min_angle_rad
-        for i in range(len(segs)):
-            for j in range(i + 1, len(segs)):
-                a, b = segs[i], segs[j]
-                if not meeting(a, b, gap, angle):
-                    continue
-                p, cov = intersection(a, b)
-                kind = LandmarkKind.CORNER if _concave(a, b, p) else LandmarkKind.DOOR_EDGE
-                out.append(_Feature(p, cov, kind))
-        return out
+        i, j = meeting_pairs(walls, self.lines.corner_gap_m, self.lines.corner_min_angle_rad)
+        p, cov = intersections(walls, i, j)
+        kind = np.where(concave(walls, i, j, p), int(LandmarkKind.CORNER),
+                        int(LandmarkKind.DOOR_EDGE))
+        return _Features(p, cov, kind.astype(np.int64))
 
-    def _edges(self, scan: ScanSample, segs: tuple[LineSegment, ...]) -> list[_Feature]:
+    def _edges(self, scan: ScanSample, walls: Walls) -> _Features:
         """Segment ends with free space beyond (module docstring), not meeting another
         segment."""
         n = len(scan.ranges)
-        if n < 2:
-            return []
+        none = _Features(np.zeros((0, 2)), np.zeros((0, 2, 2)), np.zeros(0, dtype=np.int64))
+        if n < 2 or len(walls) == 0:
+            return none
         full = abs(scan.angle_increment) * n >= 2.0 * math.pi - 1.5 * abs(scan.angle_increment)
         ranges = np.asarray(scan.ranges, dtype=np.float64)
-        base_to_scan = self._mount.inverse()
-        ends = np.array([seg.endpoints for seg in segs]).reshape(-1, 2)
-        owner = np.repeat(np.arange(len(segs)), 2)
-        near = np.hypot(*(ends[:, None, :] - ends[None, :, :]).transpose(2, 0, 1))
-        near = (near <= self.lines.corner_gap_m) & (owner[:, None] != owner[None, :])
-        meets = near.any(axis=1)
-        out: list[_Feature] = []
-        for s_idx, seg in enumerate(segs):
-            ends_scan = base_to_scan.apply(seg.endpoints)
-            beams = np.round(
-                (np.arctan2(ends_scan[:, 1], ends_scan[:, 0]) - scan.angle_min)
-                / scan.angle_increment
-            ).astype(np.int64)
-            if full:
-                beams %= n
-            for e in (0, 1):
-                end = seg.endpoints[e]
-                if meets[2 * s_idx + e]:
-                    continue
-                step = _outward(int(beams[e]), int(beams[1 - e]), n, full)
-                found = self._beyond(scan, ranges, seg, int(beams[e]), step, full)
-                if found is None:
-                    continue
-                last, q = found
-                out.append(self._edge_at(seg, end if last is None else last, q))
-        return out
+        ends_scan = self._mount.inverse().apply(walls.ends.reshape(-1, 2))
+        beams = np.round(
+            (np.arctan2(ends_scan[:, 1], ends_scan[:, 0]) - scan.angle_min) / scan.angle_increment
+        ).astype(np.int64)
+        if full:
+            beams %= n
+        free = np.flatnonzero(~walls.ends_meeting(self.lines.corner_gap_m))
+        points: list[tuple[float, float]] = []
+        covs: list[tuple[float, float, float]] = []
+        for end_index in free.tolist():
+            s_idx, e = divmod(end_index, 2)
+            beam, other = int(beams[end_index]), int(beams[end_index ^ 1])
+            rho, phi = float(walls.rho[s_idx]), float(walls.phi[s_idx])
+            found = self._beyond(scan, ranges, rho, phi, beam, _outward(beam, other, n, full),
+                                 full)
+            if found is None:
+                continue
+            last, q = found
+            end = walls.ends[s_idx, e]
+            point, cov = self._edge_at(
+                walls, s_idx, (float(end[0]), float(end[1])) if last is None else last, q
+            )
+            points.append(point)
+            covs.append(cov)
+        if not points:
+            return none
+        c = np.array(covs)
+        return _Features(
+            np.array(points),
+            np.stack([c[:, 0], c[:, 1], c[:, 1], c[:, 2]], axis=1).reshape(-1, 2, 2),
+            np.full(len(points), int(LandmarkKind.DOOR_EDGE), dtype=np.int64),
+        )
 
     def _beyond(
         self,
         scan: ScanSample,
         ranges: FloatArray,
-        seg: LineSegment,
+        rho: float,
+        phi: float,
         beam: int,
         step: int,
         full: bool,
-    ) -> tuple[FloatArray | None, FloatArray] | None:
-        """Whether the beams past a segment's end beam pass the wall's line (module
-        docstring): ``(last, q)``, the last of them still on the line (``None``: the segment's
-        own end) and the point where the first one behind it meets the line; else ``None``."""
+    ) -> tuple[tuple[float, float] | None, tuple[float, float]] | None:
+        """Whether the beams past a segment's end beam pass the wall's line ``(rho, phi)``
+        (module docstring): ``(last, q)``, the last of them still on the line (``None``: the
+        segment's own end) and the point where the first one behind it meets the line; else
+        ``None``."""
         cfg = self.config
         n = len(ranges)
-        origin = np.array([self._mount.x, self._mount.y])
-        normal = np.array([math.cos(seg.phi_rad), math.sin(seg.phi_rad)])
-        last: FloatArray | None = None
+        ox, oy = self._mount.x, self._mount.y
+        nx, ny = math.cos(phi), math.sin(phi)
+        offset = rho - (ox * nx + oy * ny)
+        last: tuple[float, float] | None = None
         for k in range(1, cfg.edge_beams + 1):
             nxt = beam + k * step
             if full:
@@ -232,12 +247,12 @@ class CornerDetector:
             elif not 0 <= nxt < n:
                 return None  # the field of view cuts the segment here
             angle = scan.angle_min + nxt * scan.angle_increment + self._mount.theta
-            direction = np.array([math.cos(angle), math.sin(angle)])
-            along = float(direction @ normal)
+            ux, uy = math.cos(angle), math.sin(angle)
+            along = ux * nx + uy * ny
             if along <= 1e-6:
                 return None  # the beam runs away from the wall's line: no evidence
-            t_star = (seg.rho_m - float(origin @ normal)) / along
-            q = origin + t_star * direction
+            t_star = offset / along
+            q = (ox + t_star * ux, oy + t_star * uy)
             reading = float(ranges[nxt])
             if math.isfinite(reading) and scan.range_min <= reading <= scan.range_max:
                 depth = (reading - t_star) * along  # behind the line, perpendicular to it
@@ -252,68 +267,48 @@ class CornerDetector:
                 return None  # the wall may go on beyond the scanner's reach
         return None
 
-    def _edge_at(self, seg: LineSegment, end: FloatArray, q: FloatArray) -> _Feature:
-        """The door edge between the last hit ``end`` and the next beam's point ``q``."""
-        normal = np.array([math.cos(seg.phi_rad), math.sin(seg.phi_rad)])
-        tangent = np.array([-normal[1], normal[0]])
-        t_end, t_q = float(end @ tangent), float(q @ tangent)
+    def _edge_at(
+        self, walls: Walls, s: int, end: tuple[float, float], q: tuple[float, float]
+    ) -> tuple[tuple[float, float], tuple[float, float, float]]:
+        """The door edge of segment ``s`` between the last hit ``end`` and the next beam's
+        point ``q``: its point and covariance ``(xx, xy, yy)``."""
+        rho, phi = float(walls.rho[s]), float(walls.phi[s])
+        (var_rho, cov_rp), (_, var_phi) = walls.cov[s].tolist()
+        nx, ny = math.cos(phi), math.sin(phi)
+        tx, ty = -ny, nx
+        t_end, t_q = end[0] * tx + end[1] * ty, q[0] * tx + q[1] * ty
         t_mid = 0.5 * (t_end + t_q)
-        p = seg.rho_m * normal + t_mid * tangent
         # the line's offset at tangent position t is d rho - t d phi
-        across = seg.rho_var - 2.0 * t_mid * seg.rho_phi_cov + t_mid * t_mid * seg.phi_var
+        across = var_rho - 2.0 * t_mid * cov_rp + t_mid * t_mid * var_phi
         along = (t_q - t_end) ** 2 / 12.0 + self.config.edge_along_std_m**2
-        cov = across * np.outer(normal, normal) + along * np.outer(tangent, tangent)
-        return _Feature(p, cov, LandmarkKind.DOOR_EDGE)
+        point = (rho * nx + t_mid * tx, rho * ny + t_mid * ty)
+        cov = (across * nx * nx + along * tx * tx, across * nx * ny + along * tx * ty,
+               across * ny * ny + along * ty * ty)
+        return point, cov
 
-    def _observations(self, scan: ScanSample, features: list[_Feature]) -> Observations:
+    def _observations(self, scan: ScanSample, features: _Features) -> Observations:
         cfg = self.config
         n = len(scan.ranges)
         first = scan.angle_min
         last = scan.angle_min + (n - 1) * scan.angle_increment
         full = abs(scan.angle_increment) * n >= 2.0 * math.pi - 1.5 * abs(scan.angle_increment)
-        base_to_scan = self._mount.inverse()
-        ranges: list[float] = []
-        bearings: list[float] = []
-        covs: list[FloatArray] = []
-        kinds: list[int] = []
-        for f in features:
-            in_scan = base_to_scan.apply(f.point)
-            if float(np.hypot(*in_scan)) > cfg.max_range_m:
-                continue
-            if not full:
-                b = math.atan2(float(in_scan[1]), float(in_scan[0]))
-                lo, hi = min(first, last), max(first, last)
-                if (wrap_angle(b - lo) < cfg.edge_margin_rad
-                        or wrap_angle(hi - b) < cfg.edge_margin_rad):
-                    continue
-            r, bearing, cov = to_range_bearing(f.point, f.cov)
-            if r <= 0.0 or not np.all(np.isfinite(cov)) or np.linalg.det(cov) <= 0.0:
-                continue
-            ranges.append(r)
-            bearings.append(bearing)
-            covs.append(cov)
-            kinds.append(int(f.kind))
+        in_scan = self._mount.inverse().apply(features.point).reshape(-1, 2)
+        keep = np.hypot(in_scan[:, 0], in_scan[:, 1]) <= cfg.max_range_m
+        if not full:
+            b = np.arctan2(in_scan[:, 1], in_scan[:, 0])
+            lo, hi = min(first, last), max(first, last)
+            keep &= wrap_angles(b - lo) >= cfg.edge_margin_rad
+            keep &= wrap_angles(hi - b) >= cfg.edge_margin_rad
+        r, bearing, cov = to_range_bearing(features.point[keep], features.cov[keep])
+        det = cov[:, 0, 0] * cov[:, 1, 1] - cov[:, 0, 1] * cov[:, 1, 0]
+        good = (r > 0.0) & np.isfinite(cov).all(axis=(1, 2)) & (det > 0.0)
         return Observations(
             scan.stamp_ns,
-            np.array(ranges, dtype=np.float64),
-            np.array(bearings, dtype=np.float64),
-            np.array(covs, dtype=np.float64).reshape(-1, 2, 2),
-            kinds=np.array(kinds, dtype=np.int64),
+            r[good],
+            bearing[good],
+            cov[good],
+            kinds=features.kind[keep][good],
         )
-
-
-def _concave(a: LineSegment, b: LineSegment, p: FloatArray) -> bool:
-    """At a concave vertex ``p`` each segment lies on the robot's side of the other's line:
-    ``(far end - p) . n < 0`` with ``n`` the other line's normal, which points from the robot
-    (the origin) towards its line."""
-    def far(seg: LineSegment) -> FloatArray:
-        d = np.hypot(*(seg.endpoints - p).T)
-        out: FloatArray = seg.endpoints[int(np.argmax(d))]
-        return out
-
-    n_a = np.array([math.cos(a.phi_rad), math.sin(a.phi_rad)])
-    n_b = np.array([math.cos(b.phi_rad), math.sin(b.phi_rad)])
-    return bool((far(b) - p) @ n_a < 0.0 and (far(a) - p) @ n_b < 0.0)
 
 
 def _outward(k_end: int, k_other: int, n: int, full: bool) -> int:

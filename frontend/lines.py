@@ -10,13 +10,11 @@ current estimate.
 Here the segments come from split-and-merge over the scan's consecutive points (Nguyen et al.,
 "A comparison of line extraction algorithms using 2D laser rangefinder for indoor mobile
 robotics", IROS 2005, compare it favourably with Hough in speed and accuracy), each piece refined
-by a total-least-squares fit.  This is hand-written: no library of the field extracts lines from a
-scan.  Lines are in normal form ``x cos(phi) + y sin(phi) = rho`` in the base frame, ``rho >= 0``,
-``phi`` the direction from the robot to the line.
-
-Variance of a total-least-squares line (Arras & Siegwart 1997, first order): with residual
-variance ``s^2`` over ``n`` points spread ``S_tt = sum (t_i - t_mean)^2`` along the line,
-``var(phi) = s^2 / S_tt`` and ``var(rho at the centroid) = s^2 / n``.
+by a total-least-squares fit with its first-order covariance (:mod:`twinslam.frontend.linefit`;
+all of a scan's pieces are fitted at once).  This is hand-written: no library of the field
+extracts lines from a scan.  Lines are in normal form ``x cos(phi) + y sin(phi) = rho`` in the
+base frame, ``rho >= 0``, ``phi`` the direction from the robot to the line.  Where segments meet
+is :mod:`twinslam.frontend.vertices`.
 """
 
 from __future__ import annotations
@@ -28,8 +26,22 @@ import numpy as np
 
 from twinslam.frontend.checks import require_positive
 from twinslam.frontend.errors import ConfigError, InputError
+from twinslam.frontend.linefit import LineSegment, fit_line, fit_lines, tls_rms
 from twinslam.frontend.se2 import Pose2, wrap_angle
 from twinslam.frontend.types import FloatArray, Observations, RobotDescription, ScanSample
+from twinslam.frontend.vertices import Walls, intersections, meeting_pairs, to_range_bearing
+
+__all__ = [
+    "CompassConfig",
+    "HeadingObservation",
+    "LineConfig",
+    "LineExtractor",
+    "LineFeatures",
+    "LineSegment",
+    "StructuralCompass",
+    "fit_line",
+    "tls_rms",
+]
 
 #: A wall segment counts for the compass only when its normal is this well known [rad].
 _HALF_PI = 0.5 * math.pi
@@ -72,87 +84,11 @@ class LineConfig:
 
 
 @dataclass(frozen=True, slots=True)
-class LineSegment:
-    """A fitted wall segment in the base frame.
-
-    ``rho_m``/``phi_rad``: normal form; ``phi_var`` and ``rho_var``: their variances and
-    ``rho_phi_cov`` their covariance; ``endpoints``: ``(2, 2)`` projections of the extreme
-    points onto the line.
-    """
-
-    rho_m: float
-    phi_rad: float
-    rho_var: float
-    phi_var: float
-    endpoints: FloatArray
-    n_points: int
-    rms_m: float
-    rho_phi_cov: float = 0.0
-
-    def cov(self) -> FloatArray:
-        """The 2x2 covariance of ``(rho, phi)``."""
-        return np.array([[self.rho_var, self.rho_phi_cov], [self.rho_phi_cov, self.phi_var]])
-
-    @property
-    def length_m(self) -> float:
-        return float(np.linalg.norm(self.endpoints[1] - self.endpoints[0]))
-
-
-@dataclass(frozen=True, slots=True)
 class LineFeatures:
     """What one scan gives: wall segments and corner landmarks (as observations)."""
 
     segments: tuple[LineSegment, ...]
     corners: Observations
-
-
-def fit_line(points: FloatArray, range_std_m: float = 0.0) -> LineSegment:
-    """Total-least-squares line through ``(n, 2)`` points (the eigenvector of the scatter)."""
-    if len(points) < 2:
-        raise InputError(f"fit_line needs at least 2 points, got {len(points)}")
-    centroid = points.mean(axis=0)
-    centred = points - centroid
-    scatter = centred.T @ centred
-    _, vecs = np.linalg.eigh(scatter)
-    normal = vecs[:, 0]
-    rho = float(normal @ centroid)
-    if rho < 0:
-        normal, rho = -normal, -rho
-    direction = np.array([-normal[1], normal[0]])
-    t = centred @ direction
-    residuals = centred @ normal
-    n = len(points)
-    s2 = max(float(residuals @ residuals) / max(n - 2, 1), range_std_m**2)
-    s_tt = float(t @ t)
-    phi_var = s2 / s_tt if s_tt > 0 else math.inf
-    # rho = n(phi) . centroid, so d rho = (t . centroid) d phi + n . d centroid: the foot
-    # point's rho adds (t_c^2) var(phi) and covaries with phi by t_c var(phi)
-    t_foot = float(centroid @ direction)
-    rho_var = s2 / n + t_foot * t_foot * phi_var
-    ends = centroid + np.outer([t.min(), t.max()], direction)
-    return LineSegment(
-        rho_m=rho,
-        phi_rad=math.atan2(normal[1], normal[0]),
-        rho_var=rho_var,
-        phi_var=phi_var,
-        endpoints=ends,
-        n_points=n,
-        rms_m=float(np.sqrt(residuals @ residuals / n)),
-        rho_phi_cov=t_foot * phi_var if math.isfinite(phi_var) else 0.0,
-    )
-
-
-def tls_rms(points: FloatArray) -> float:
-    """The residual RMS of the total-least-squares line through ``(n, 2)`` points, from the
-    smaller eigenvalue of their 2x2 scatter in closed form (``rms = sqrt(lambda_min / n)``):
-    :func:`fit_line`'s ``rms_m`` without the rest of the fit."""
-    centred = points - points.mean(axis=0)
-    sxx = float(centred[:, 0] @ centred[:, 0])
-    syy = float(centred[:, 1] @ centred[:, 1])
-    sxy = float(centred[:, 0] @ centred[:, 1])
-    half_trace = 0.5 * (sxx + syy)
-    lam = half_trace - math.sqrt(max(0.25 * (sxx - syy) ** 2 + sxy * sxy, 0.0))
-    return math.sqrt(max(lam, 0.0) / len(points))
 
 
 def _split(points: FloatArray, tolerance: float, out: list[tuple[int, int]], start: int) -> None:
@@ -182,11 +118,12 @@ class LineExtractor:
     def __init__(self, config: LineConfig, robot: RobotDescription) -> None:
         self.config = config
         self._mount: Pose2 = robot.lidar_mount
+        self._beams: tuple[tuple[float, float, int], FloatArray, FloatArray] | None = None
 
     def extract(self, scan: ScanSample) -> LineFeatures:
         """The scan's wall segments and the corners where they meet."""
         segments = self.segments(scan)
-        return LineFeatures(segments, self._corners(scan.stamp_ns, list(segments)))
+        return LineFeatures(segments, self._corners(scan.stamp_ns, segments))
 
     def segments(self, scan: ScanSample) -> tuple[LineSegment, ...]:
         """The scan's wall segments (split-and-merge, total-least-squares refinement)."""
@@ -194,125 +131,104 @@ class LineExtractor:
         ranges = np.asarray(scan.ranges, dtype=np.float64)
         if not (math.isfinite(scan.angle_min) and math.isfinite(scan.angle_increment)):
             raise InputError(f"scan at {scan.stamp_ns} ns: angle_min/angle_increment not finite")
-        angles = scan.angles()
+        cos, sin = self._directions(scan)
         with np.errstate(invalid="ignore"):
             valid = np.isfinite(ranges) & (ranges >= max(scan.range_min, 1e-6))
             valid &= ranges <= scan.range_max
         idx = np.flatnonzero(valid)
-        pts_scan = np.column_stack(
-            [ranges[idx] * np.cos(angles[idx]), ranges[idx] * np.sin(angles[idx])]
-        )
-        points = self._mount.apply(pts_scan) if len(idx) else np.zeros((0, 2))
-        pieces: list[FloatArray] = []
-        for run, closed in self._runs(points):
+        if len(idx) == 0:
+            return ()
+        r = ranges[idx]
+        points = self._mount.apply(np.column_stack([r * cos[idx], r * sin[idx]]))
+        run_points, runs = self._runs(points)
+        pieces: list[list[tuple[int, int]]] = []
+        for start, end, closed in runs:
             cuts: list[tuple[int, int]] = []
-            _split(run, cfg.split_distance_m, cuts, 0)
-            merged = self._merge([run[a:b] for a, b in cuts])
+            _split(run_points[start:end], cfg.split_distance_m, cuts, start)
+            merged = self._merge(run_points, [[cut] for cut in cuts])
             if closed and len(merged) > 1:  # a closed loop: its last piece may continue its first
-                seam = self._merge([merged[-1], merged[0]])
+                seam = self._merge(run_points, [merged[-1], merged[0]])
                 if len(seam) == 1:
                     merged = [seam[0], *merged[1:-1]]
             pieces.extend(merged)
-        segments = [
-            seg
-            for seg in (fit_line(p, cfg.range_std_m) for p in pieces if len(p) >= cfg.min_points)
-            if seg.length_m >= cfg.min_length_m and seg.rms_m <= cfg.max_rms_m
-        ]
-        return tuple(segments)
+        # a piece counts the point two cut pieces share twice, as their union does
+        sizes = np.array([sum(b - a for a, b in piece) for piece in pieces], dtype=np.int64)
+        kept = [piece for piece, size in zip(pieces, sizes) if size >= cfg.min_points]
+        if not kept:
+            return ()
+        index = np.concatenate([np.arange(a, b) for piece in kept for a, b in piece])
+        fits = fit_lines(run_points, index, sizes[sizes >= cfg.min_points], cfg.range_std_m)
+        good = (fits.length_m >= cfg.min_length_m) & (fits.rms_m <= cfg.max_rms_m)
+        return tuple(fits.segment(int(i)) for i in np.flatnonzero(good))
 
-    def _runs(self, points: FloatArray) -> list[tuple[FloatArray, bool]]:
+    def _directions(self, scan: ScanSample) -> tuple[FloatArray, FloatArray]:
+        """The cosines and sines of the scan's beam angles (kept while the beams stay)."""
+        key = (scan.angle_min, scan.angle_increment, len(scan.ranges))
+        if self._beams is None or self._beams[0] != key:
+            angles = scan.angles()
+            self._beams = (key, np.cos(angles), np.sin(angles))
+        return self._beams[1], self._beams[2]
+
+    def _runs(self, points: FloatArray) -> tuple[FloatArray, list[tuple[int, int, bool]]]:
         """Split consecutive points at gaps; the last run joins the first across the seam.
-        Each run comes with whether it closes on itself (a full loop without a gap)."""
-        if len(points) == 0:
-            return []
-        gaps = np.hypot(*np.diff(points, axis=0).T) > self.config.max_gap_m
-        runs = np.split(points, np.flatnonzero(gaps) + 1)
-        touching = bool(np.hypot(*(points[0] - points[-1])) <= self.config.max_gap_m)
-        if len(runs) > 1 and touching:
-            runs[0] = np.vstack([runs.pop(), runs[0]])
-        closed = touching and len(runs) == 1
-        return [(run, closed) for run in runs]
 
-    def _merge(self, pieces: list[FloatArray]) -> list[FloatArray]:
-        """Join consecutive pieces that the split cut apart but that lie on one line: their
-        union's total-least-squares fit stays within ``split_distance_m``."""
-        merged: list[FloatArray] = []
+        Returns the points of the runs that can give a segment, one run after another, and
+        each run's ``(start, end)`` in them with whether it closes on itself (a full loop
+        without a gap).  A run of ``m`` points splits into pieces that together count at most
+        ``2 m - 2`` points (neighbouring pieces share one), so a run with ``2 m - 2`` below
+        ``min_points`` is left out."""
+        cfg = self.config
+        n = len(points)
+        gaps = np.hypot(*np.diff(points, axis=0).T) > cfg.max_gap_m
+        bounds = np.concatenate(([0], np.flatnonzero(gaps) + 1, [n]))
+        spans = [[(int(a), int(b))] for a, b in zip(bounds[:-1], bounds[1:])]
+        touching = bool(np.hypot(*(points[0] - points[-1])) <= cfg.max_gap_m)
+        if len(spans) > 1 and touching:
+            spans[0] = spans.pop() + spans[0]
+        closed = touching and len(spans) == 1
+        order: list[FloatArray] = []
+        runs: list[tuple[int, int, bool]] = []
+        start = 0
+        for span in spans:
+            size = sum(b - a for a, b in span)
+            if 2 * size - 2 < cfg.min_points:
+                continue
+            order.extend(np.arange(a, b) for a, b in span)
+            runs.append((start, start + size, closed))
+            start += size
+        if not runs:
+            return np.zeros((0, 2)), []
+        return points[np.concatenate(order)], runs
+
+    def _merge(
+        self, points: FloatArray, pieces: list[list[tuple[int, int]]]
+    ) -> list[list[tuple[int, int]]]:
+        """Join consecutive pieces (each a list of ``(start, end)`` spans of ``points``) that
+        the split cut apart but that lie on one line: their union's total-least-squares fit
+        stays within ``max_rms_m``."""
+        merged: list[list[tuple[int, int]]] = []
         for piece in pieces:
             if merged:
-                union = np.vstack([merged[-1], piece])
-                gap = float(np.hypot(*(piece[0] - merged[-1][-1])))  # pieces share an end
-                residual = tls_rms(union) if len(union) > 2 else 0.0
-                if gap <= self.config.max_gap_m and residual <= self.config.max_rms_m:
-                    merged[-1] = union
-                    continue
+                last = merged[-1]
+                gap = float(np.hypot(*(points[piece[0][0]] - points[last[-1][1] - 1])))
+                if gap <= self.config.max_gap_m:  # pieces of the split share an end
+                    union = np.concatenate([points[a:b] for a, b in last + piece])
+                    residual = tls_rms(union) if len(union) > 2 else 0.0
+                    if residual <= self.config.max_rms_m:
+                        merged[-1] = last + piece
+                        continue
             merged.append(piece)
         return merged
 
-    def _corners(self, stamp_ns: int, segments: list[LineSegment]) -> Observations:
+    def _corners(self, stamp_ns: int, segments: tuple[LineSegment, ...]) -> Observations:
         """Intersections of segment pairs whose ends meet at a steep enough angle
-        (:func:`meeting`, :func:`intersection`), as range-bearing observations."""
+        (:func:`~twinslam.frontend.vertices.meeting_pairs`), as range-bearing observations."""
         cfg = self.config
-        ranges: list[float] = []
-        bearings: list[float] = []
-        covs: list[FloatArray] = []
-        for i in range(len(segments)):
-            for j in range(i + 1, len(segments)):
-                a, b = segments[i], segments[j]
-                if not meeting(a, b, cfg.corner_gap_m, cfg.corner_min_angle_rad):
-                    continue
-                p, cov_p = intersection(a, b)
-                r, bearing, cov = to_range_bearing(p, cov_p)
-                ranges.append(r)
-                bearings.append(bearing)
-                covs.append(cov)
-        return Observations(
-            stamp_ns,
-            np.array(ranges),
-            np.array(bearings),
-            np.array(covs).reshape(-1, 2, 2),
-        )
-
-
-def meeting(a: LineSegment, b: LineSegment, gap_m: float, min_angle_rad: float) -> bool:
-    """Whether two segments meet at a corner: their nearest ends within ``gap_m`` and their
-    lines crossing at least ``min_angle_rad`` steeply."""
-    crossing = abs(wrap_angle(a.phi_rad - b.phi_rad))
-    crossing = min(crossing, math.pi - crossing)
-    if crossing < min_angle_rad:
-        return False
-    gap = float(np.min(np.hypot(*(a.endpoints[:, None] - b.endpoints[None]).T)))
-    return gap <= gap_m
-
-
-def intersection(a: LineSegment, b: LineSegment) -> tuple[FloatArray, FloatArray]:
-    """The point ``p`` on both lines and its 2x2 covariance.
-
-    ``p`` solves ``N p = (rho_a, rho_b)`` with ``N``'s rows ``[cos phi, sin phi]``; by implicit
-    differentiation ``dp / d(rho_a, phi_a, rho_b, phi_b) = N^-1 [[1, -t_a.p, 0, 0],
-    [0, 0, 1, -t_b.p]]`` (``t`` the lines' directions), so ``cov p = J blockdiag(C_a, C_b) J^T``
-    with each line's ``(rho, phi)`` covariance (Arras & Siegwart 1997, first order), the two
-    lines independent."""
-    n = np.array([[math.cos(a.phi_rad), math.sin(a.phi_rad)],
-                  [math.cos(b.phi_rad), math.sin(b.phi_rad)]])
-    n_inv = np.linalg.inv(n)
-    p = n_inv @ np.array([a.rho_m, b.rho_m])
-    t_a = np.array([-math.sin(a.phi_rad), math.cos(a.phi_rad)])
-    t_b = np.array([-math.sin(b.phi_rad), math.cos(b.phi_rad)])
-    d = np.array([[1.0, -(t_a @ p), 0.0, 0.0], [0.0, 0.0, 1.0, -(t_b @ p)]])
-    jac = n_inv @ d
-    c = np.zeros((4, 4))
-    c[:2, :2], c[2:, 2:] = a.cov(), b.cov()
-    cov_p = jac @ c @ jac.T
-    return p, cov_p
-
-
-def to_range_bearing(p: FloatArray, cov_p: FloatArray) -> tuple[float, float, FloatArray]:
-    """A base-frame point with its covariance as ``(range, bearing)`` and their covariance,
-    ``G cov G^T`` with ``G = d(r, b)/d(x, y)``."""
-    r = float(np.hypot(p[0], p[1]))
-    g = np.array([[p[0] / r, p[1] / r], [-p[1] / r**2, p[0] / r**2]])
-    cov = g @ cov_p @ g.T
-    return r, math.atan2(p[1], p[0]), 0.5 * (cov + cov.T)
+        walls = Walls.of(segments)
+        i, j = meeting_pairs(walls, cfg.corner_gap_m, cfg.corner_min_angle_rad)
+        p, cov_p = intersections(walls, i, j)
+        r, bearing, cov = to_range_bearing(p, cov_p)
+        return Observations(stamp_ns, r, bearing, cov)
 
 
 @dataclass(frozen=True, slots=True)
