@@ -46,19 +46,21 @@ from twinslam.frontend.checks import require_choice, require_nonnegative, requir
 from twinslam.frontend.errors import ConfigError
 from twinslam.frontend.hough import HoughConfig, HoughExtractor
 from twinslam.frontend.lines import LineConfig, LineExtractor, LineFeatures, LineSegment
-from twinslam.frontend.se2 import Pose2, wrap_angles
+from twinslam.frontend.se2 import Pose2, wrap_angle
 from twinslam.frontend.types import (
     FloatArray,
-    IntArray,
     LandmarkKind,
     Observations,
     RobotDescription,
     ScanSample,
 )
 from twinslam.frontend.vertices import (
-    Walls,
+    Cov2,
+    Point,
+    Wall,
     concave,
-    intersections,
+    end_gaps,
+    intersection,
     meeting_pairs,
     to_range_bearing,
 )
@@ -118,22 +120,13 @@ class CornerFeatures:
     observations: Observations
 
 
-class _Features:
-    """Feature points ``(m, 2)`` in the base frame, their covariances ``(m, 2, 2)`` and
-    :class:`LandmarkKind` codes ``(m,)``."""
+class _Feature:
+    """A feature in the base frame: its point, covariance and :class:`LandmarkKind`."""
 
     __slots__ = ("cov", "kind", "point")
 
-    def __init__(self, point: FloatArray, cov: FloatArray, kind: IntArray) -> None:
+    def __init__(self, point: Point, cov: Cov2, kind: LandmarkKind) -> None:
         self.point, self.cov, self.kind = point, cov, kind
-
-    @staticmethod
-    def join(*parts: _Features) -> _Features:
-        return _Features(
-            np.concatenate([p.point for p in parts]).reshape(-1, 2),
-            np.concatenate([p.cov for p in parts]).reshape(-1, 2, 2),
-            np.concatenate([p.kind for p in parts]).astype(np.int64),
-        )
 
 
 class CornerDetector:
@@ -159,10 +152,11 @@ class CornerDetector:
                ) -> CornerFeatures:
         """The features of ``scan``; ``segments`` if already extracted from it."""
         segs = self.segments(scan) if segments is None else segments
-        walls = Walls.of(segs)
-        features = self._vertices(walls)
+        walls = [Wall.of(s) for s in segs]
+        gaps = end_gaps(walls)
+        features = self._vertices(walls, gaps)
         if self.config.door_edges:
-            features = _Features.join(features, self._edges(scan, walls))
+            features += self._edges(scan, walls, gaps)
         return CornerFeatures(segs, self._observations(scan, features))
 
     def features(self, scan: ScanSample, lines: LineFeatures) -> CornerFeatures:
@@ -170,76 +164,68 @@ class CornerDetector:
         return self.detect(scan, lines.segments)
 
     # ------------------------------------------------------------------------------------
-    def _vertices(self, walls: Walls) -> _Features:
+    def _vertices(self, walls: list[Wall], gaps: list[list[float]]) -> list[_Feature]:
         """Intersections of meeting segment pairs, concave ones corners, convex ones edges."""
-        i, j = meeting_pairs(walls, self.lines.corner_gap_m, self.lines.corner_min_angle_rad)
-        p, cov = intersections(walls, i, j)
-        kind = np.where(concave(walls, i, j, p), int(LandmarkKind.CORNER),
-                        int(LandmarkKind.DOOR_EDGE))
-        return _Features(p, cov, kind.astype(np.int64))
+        out: list[_Feature] = []
+        lc = self.lines
+        for i, j in meeting_pairs(walls, gaps, lc.corner_gap_m, lc.corner_min_angle_rad):
+            p, cov = intersection(walls[i], walls[j])
+            kind = LandmarkKind.CORNER if concave(walls[i], walls[j], p) else (
+                LandmarkKind.DOOR_EDGE)
+            out.append(_Feature(p, cov, kind))
+        return out
 
-    def _edges(self, scan: ScanSample, walls: Walls) -> _Features:
+    def _edges(
+        self, scan: ScanSample, walls: list[Wall], gaps: list[list[float]]
+    ) -> list[_Feature]:
         """Segment ends with free space beyond (module docstring), not meeting another
         segment."""
         n = len(scan.ranges)
-        none = _Features(np.zeros((0, 2)), np.zeros((0, 2, 2)), np.zeros(0, dtype=np.int64))
-        if n < 2 or len(walls) == 0:
-            return none
+        if n < 2:
+            return []
         full = abs(scan.angle_increment) * n >= 2.0 * math.pi - 1.5 * abs(scan.angle_increment)
         ranges = np.asarray(scan.ranges, dtype=np.float64)
-        ends_scan = self._mount.inverse().apply(walls.ends.reshape(-1, 2))
-        beams = np.round(
-            (np.arctan2(ends_scan[:, 1], ends_scan[:, 0]) - scan.angle_min) / scan.angle_increment
-        ).astype(np.int64)
-        if full:
-            beams %= n
-        free = np.flatnonzero(~walls.ends_meeting(self.lines.corner_gap_m))
-        points: list[tuple[float, float]] = []
-        covs: list[tuple[float, float, float]] = []
-        for end_index in free.tolist():
-            s_idx, e = divmod(end_index, 2)
-            beam, other = int(beams[end_index]), int(beams[end_index ^ 1])
-            rho, phi = float(walls.rho[s_idx]), float(walls.phi[s_idx])
-            found = self._beyond(scan, ranges, rho, phi, beam, _outward(beam, other, n, full),
-                                 full)
-            if found is None:
-                continue
-            last, q = found
-            end = walls.ends[s_idx, e]
-            point, cov = self._edge_at(
-                walls, s_idx, (float(end[0]), float(end[1])) if last is None else last, q
-            )
-            points.append(point)
-            covs.append(cov)
-        if not points:
-            return none
-        c = np.array(covs)
-        return _Features(
-            np.array(points),
-            np.stack([c[:, 0], c[:, 1], c[:, 1], c[:, 2]], axis=1).reshape(-1, 2, 2),
-            np.full(len(points), int(LandmarkKind.DOOR_EDGE), dtype=np.int64),
-        )
+        out: list[_Feature] = []
+        for s_idx, wall in enumerate(walls):
+            beams = [self._beam_of(end, scan, n, full) for end in wall.ends]
+            for e in (0, 1):
+                row = gaps[2 * s_idx + e]
+                if any(g <= self.lines.corner_gap_m for k, g in enumerate(row)
+                       if k // 2 != s_idx):
+                    continue  # the end meets another segment
+                step = _outward(beams[e], beams[1 - e], n, full)
+                found = self._beyond(scan, ranges, wall, beams[e], step, full)
+                if found is not None:
+                    last, q = found
+                    out.append(self._edge_at(wall, wall.ends[e] if last is None else last, q))
+        return out
+
+    def _beam_of(self, p: Point, scan: ScanSample, n: int, full: bool) -> int:
+        """The index of the beam towards the base-frame point ``p``."""
+        m = self._mount
+        dx, dy = p[0] - m.x, p[1] - m.y
+        c, s = math.cos(m.theta), math.sin(m.theta)
+        bearing = math.atan2(-s * dx + c * dy, c * dx + s * dy)
+        beam = round((bearing - scan.angle_min) / scan.angle_increment)
+        return beam % n if full else beam
 
     def _beyond(
         self,
         scan: ScanSample,
         ranges: FloatArray,
-        rho: float,
-        phi: float,
+        wall: Wall,
         beam: int,
         step: int,
         full: bool,
-    ) -> tuple[tuple[float, float] | None, tuple[float, float]] | None:
-        """Whether the beams past a segment's end beam pass the wall's line ``(rho, phi)``
-        (module docstring): ``(last, q)``, the last of them still on the line (``None``: the
-        segment's own end) and the point where the first one behind it meets the line; else
-        ``None``."""
+    ) -> tuple[Point | None, Point] | None:
+        """Whether the beams past a segment's end beam pass the wall's line (module
+        docstring): ``(last, q)``, the last of them still on the line (``None``: the segment's
+        own end) and the point where the first one behind it meets the line; else ``None``."""
         cfg = self.config
         n = len(ranges)
         ox, oy = self._mount.x, self._mount.y
-        nx, ny = math.cos(phi), math.sin(phi)
-        offset = rho - (ox * nx + oy * ny)
-        last: tuple[float, float] | None = None
+        offset = wall.rho - (ox * wall.nx + oy * wall.ny)
+        last: Point | None = None
         for k in range(1, cfg.edge_beams + 1):
             nxt = beam + k * step
             if full:
@@ -248,7 +234,7 @@ class CornerDetector:
                 return None  # the field of view cuts the segment here
             angle = scan.angle_min + nxt * scan.angle_increment + self._mount.theta
             ux, uy = math.cos(angle), math.sin(angle)
-            along = ux * nx + uy * ny
+            along = ux * wall.nx + uy * wall.ny
             if along <= 1e-6:
                 return None  # the beam runs away from the wall's line: no evidence
             t_star = offset / along
@@ -267,47 +253,57 @@ class CornerDetector:
                 return None  # the wall may go on beyond the scanner's reach
         return None
 
-    def _edge_at(
-        self, walls: Walls, s: int, end: tuple[float, float], q: tuple[float, float]
-    ) -> tuple[tuple[float, float], tuple[float, float, float]]:
-        """The door edge of segment ``s`` between the last hit ``end`` and the next beam's
-        point ``q``: its point and covariance ``(xx, xy, yy)``."""
-        rho, phi = float(walls.rho[s]), float(walls.phi[s])
-        (var_rho, cov_rp), (_, var_phi) = walls.cov[s].tolist()
-        nx, ny = math.cos(phi), math.sin(phi)
+    def _edge_at(self, wall: Wall, end: Point, q: Point) -> _Feature:
+        """The door edge between the last hit ``end`` and the next beam's point ``q``."""
+        nx, ny = wall.nx, wall.ny
         tx, ty = -ny, nx
         t_end, t_q = end[0] * tx + end[1] * ty, q[0] * tx + q[1] * ty
         t_mid = 0.5 * (t_end + t_q)
+        var_rho, cov_rp, var_phi = wall.cov
         # the line's offset at tangent position t is d rho - t d phi
         across = var_rho - 2.0 * t_mid * cov_rp + t_mid * t_mid * var_phi
         along = (t_q - t_end) ** 2 / 12.0 + self.config.edge_along_std_m**2
-        point = (rho * nx + t_mid * tx, rho * ny + t_mid * ty)
+        point = (wall.rho * nx + t_mid * tx, wall.rho * ny + t_mid * ty)
         cov = (across * nx * nx + along * tx * tx, across * nx * ny + along * tx * ty,
                across * ny * ny + along * ty * ty)
-        return point, cov
+        return _Feature(point, cov, LandmarkKind.DOOR_EDGE)
 
-    def _observations(self, scan: ScanSample, features: _Features) -> Observations:
+    def _observations(self, scan: ScanSample, features: list[_Feature]) -> Observations:
         cfg = self.config
         n = len(scan.ranges)
         first = scan.angle_min
         last = scan.angle_min + (n - 1) * scan.angle_increment
+        lo, hi = min(first, last), max(first, last)
         full = abs(scan.angle_increment) * n >= 2.0 * math.pi - 1.5 * abs(scan.angle_increment)
-        in_scan = self._mount.inverse().apply(features.point).reshape(-1, 2)
-        keep = np.hypot(in_scan[:, 0], in_scan[:, 1]) <= cfg.max_range_m
-        if not full:
-            b = np.arctan2(in_scan[:, 1], in_scan[:, 0])
-            lo, hi = min(first, last), max(first, last)
-            keep &= wrap_angles(b - lo) >= cfg.edge_margin_rad
-            keep &= wrap_angles(hi - b) >= cfg.edge_margin_rad
-        r, bearing, cov = to_range_bearing(features.point[keep], features.cov[keep])
-        det = cov[:, 0, 0] * cov[:, 1, 1] - cov[:, 0, 1] * cov[:, 1, 0]
-        good = (r > 0.0) & np.isfinite(cov).all(axis=(1, 2)) & (det > 0.0)
+        m = self._mount
+        c, s = math.cos(m.theta), math.sin(m.theta)
+        rows: list[tuple[float, float, float, float, float, float]] = []
+        kinds: list[int] = []
+        for f in features:
+            dx, dy = f.point[0] - m.x, f.point[1] - m.y
+            sx, sy = c * dx + s * dy, -s * dx + c * dy  # in the scanner's frame
+            if math.hypot(sx, sy) > cfg.max_range_m:
+                continue
+            if not full:
+                b = math.atan2(sy, sx)
+                if (wrap_angle(b - lo) < cfg.edge_margin_rad
+                        or wrap_angle(hi - b) < cfg.edge_margin_rad):
+                    continue
+            if math.hypot(*f.point) <= 0.0:
+                continue
+            r, bearing, (c_rr, c_rb, c_bb) = to_range_bearing(f.point, f.cov)
+            if not (math.isfinite(c_rr) and math.isfinite(c_rb) and math.isfinite(c_bb)
+                    and c_rr * c_bb - c_rb * c_rb > 0.0):
+                continue
+            rows.append((r, bearing, c_rr, c_rb, c_rb, c_bb))
+            kinds.append(int(f.kind))
+        table = np.array(rows, dtype=np.float64).reshape(-1, 6)
         return Observations(
             scan.stamp_ns,
-            r[good],
-            bearing[good],
-            cov[good],
-            kinds=features.kind[keep][good],
+            table[:, 0].copy(),
+            table[:, 1].copy(),
+            table[:, 2:].reshape(-1, 2, 2),
+            kinds=np.array(kinds, dtype=np.int64),
         )
 
 

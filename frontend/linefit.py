@@ -1,4 +1,4 @@
-"""Total-least-squares line fits with their first-order covariance, one or many at once.
+"""Total-least-squares line fits with their first-order covariance, many at once.
 
 A wall segment is the line in normal form ``x cos(phi) + y sin(phi) = rho`` (``rho >= 0``,
 ``phi`` the direction from the origin to the line) that minimises the squared perpendicular
@@ -14,20 +14,24 @@ centroid) = s^2 / n``.  ``rho = n(phi) . centroid``, so ``d rho = t_c d phi + n 
 with ``t_c`` the centroid's position along the line: ``var(rho) = s^2 / n + t_c^2 var(phi)`` and
 ``cov(rho, phi) = t_c var(phi)``.
 
-:func:`fit_lines` fits many point sets in one pass of array operations (a scan's pieces are
-a few dozen points each, where the cost of a fit is the calls, not the arithmetic);
-:func:`fit_line` is the same fit of one set.
+:func:`fit_lines` fits all the pieces of a scan together: the sums over points are array
+operations over every piece at once, the few numbers of each piece plain arithmetic (a scan has
+a handful of pieces of a few dozen points, where the cost of a fit is the calls, not the sums).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from twinslam.frontend.errors import InputError
 from twinslam.frontend.types import FloatArray, IntArray
+
+#: A piece of a scan: ``(start, end)`` spans of its point arrays, taken one after another.
+Piece = Sequence[tuple[int, int]]
 
 
 @dataclass(frozen=True, slots=True)
@@ -57,109 +61,97 @@ class LineSegment:
         return float(np.linalg.norm(self.endpoints[1] - self.endpoints[0]))
 
 
-@dataclass(frozen=True, slots=True)
-class LineFits:
-    """Many total-least-squares fits as arrays, one entry per point set (module docstring);
-    ``endpoints`` is ``(k, 2, 2)``, ``length_m`` the distance between them."""
-
-    rho_m: FloatArray
-    phi_rad: FloatArray
-    rho_var: FloatArray
-    phi_var: FloatArray
-    rho_phi_cov: FloatArray
-    endpoints: FloatArray
-    n_points: IntArray
-    rms_m: FloatArray
-    length_m: FloatArray
-
-    def segment(self, i: int) -> LineSegment:
-        """Fit ``i`` as a :class:`LineSegment`."""
-        return LineSegment(
-            rho_m=float(self.rho_m[i]),
-            phi_rad=float(self.phi_rad[i]),
-            rho_var=float(self.rho_var[i]),
-            phi_var=float(self.phi_var[i]),
-            endpoints=self.endpoints[i],
-            n_points=int(self.n_points[i]),
-            rms_m=float(self.rms_m[i]),
-            rho_phi_cov=float(self.rho_phi_cov[i]),
-        )
+def gather(pieces: Sequence[Piece]) -> tuple[IntArray, list[int]]:
+    """The point indices of all pieces, one piece after another, and each piece's size (a
+    point in two of a piece's spans counts twice)."""
+    spans = [span for piece in pieces for span in piece]
+    lengths = np.array([b - a for a, b in spans], dtype=np.int64)
+    first = np.array([a for a, _ in spans], dtype=np.int64)
+    before = np.cumsum(lengths) - lengths
+    index = np.arange(int(lengths.sum()), dtype=np.int64) + np.repeat(first - before, lengths)
+    return index, [sum(b - a for a, b in piece) for piece in pieces]
 
 
 def fit_lines(
-    points: FloatArray, index: IntArray, sizes: IntArray, range_std_m: float = 0.0
-) -> LineFits:
-    """Total-least-squares lines through point sets of ``(m, 2)`` ``points``: set ``j`` is the
-    points ``points[index[o_j : o_j + sizes[j]]]`` (``o_j`` the sum of the sizes before it; an
-    index may repeat, and a repeated point counts that many times).  Each set needs at least
-    2 points; ``range_std_m`` is the floor of the residual standard deviation."""
-    sizes = np.asarray(sizes, dtype=np.int64)
-    if len(sizes) == 0:
-        empty = np.zeros(0)
-        return LineFits(empty, empty, empty, empty, empty, np.zeros((0, 2, 2)),
-                        np.zeros(0, dtype=np.int64), empty, empty)
-    if int(sizes.min()) < 2:
-        raise InputError(f"fit_lines needs at least 2 points a line, got {int(sizes.min())}")
-    starts = np.concatenate(([0], np.cumsum(sizes)[:-1]))
-    owner = np.repeat(np.arange(len(sizes)), sizes)
-    pts = points[index]
-    n = sizes.astype(np.float64)
-    centroid = np.add.reduceat(pts, starts, axis=0) / n[:, None]
-    cx = pts[:, 0] - centroid[owner, 0]
-    cy = pts[:, 1] - centroid[owner, 1]
-    sxx = np.add.reduceat(cx * cx, starts)
-    syy = np.add.reduceat(cy * cy, starts)
-    sxy = np.add.reduceat(cx * cy, starts)
-    major = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
-    nx, ny = -np.sin(major), np.cos(major)
-    rho = nx * centroid[:, 0] + ny * centroid[:, 1]
-    sign = np.where(rho < 0, -1.0, 1.0)
-    nx, ny, rho = sign * nx, sign * ny, sign * rho
-    dx, dy = -ny, nx  # the direction along the line
-    t = cx * dx[owner] + cy * dy[owner]
-    r = cx * nx[owner] + cy * ny[owner]
-    ssr = np.add.reduceat(r * r, starts)
-    s2 = np.maximum(ssr / np.maximum(n - 2.0, 1.0), range_std_m**2)
-    s_tt = np.add.reduceat(t * t, starts)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        phi_var = np.where(s_tt > 0, s2 / s_tt, math.inf)
-        t_foot = centroid[:, 0] * dx + centroid[:, 1] * dy
-        rho_var = s2 / n + t_foot * t_foot * phi_var
-        rho_phi = np.where(np.isfinite(phi_var), t_foot * phi_var, 0.0)
-    t_ends = np.column_stack([np.minimum.reduceat(t, starts), np.maximum.reduceat(t, starts)])
-    direction = np.column_stack([dx, dy])
-    ends = centroid[:, None, :] + t_ends[:, :, None] * direction[:, None, :]
-    return LineFits(
-        rho_m=rho,
-        phi_rad=np.arctan2(ny, nx),
-        rho_var=rho_var,
-        phi_var=phi_var,
-        rho_phi_cov=rho_phi,
-        endpoints=ends,
-        n_points=sizes,
-        rms_m=np.sqrt(ssr / n),
-        length_m=np.hypot(*(ends[:, 1] - ends[:, 0]).T),
-    )
+    x: FloatArray,
+    y: FloatArray,
+    pieces: Sequence[Piece],
+    range_std_m: float = 0.0,
+    *,
+    min_length_m: float = 0.0,
+    max_rms_m: float = math.inf,
+) -> list[LineSegment]:
+    """Total-least-squares lines (module docstring) through the pieces of the points
+    ``(x, y)``, each of at least 2 points; ``range_std_m`` is the floor of the residual
+    standard deviation.  Lines shorter than ``min_length_m`` or with a residual RMS above
+    ``max_rms_m`` are left out; the others come in the order of ``pieces``."""
+    if not pieces:
+        return []
+    index, sizes = gather(pieces)
+    if min(sizes) < 2:
+        raise InputError(f"fit_lines needs at least 2 points a line, got {min(sizes)}")
+    starts = np.cumsum([0, *sizes[:-1]])
+    n = np.array(sizes, dtype=np.float64)
+    xs, ys = x[index], y[index]
+    mx = np.add.reduceat(xs, starts) / n
+    my = np.add.reduceat(ys, starts) / n
+    cx = xs - np.repeat(mx, sizes)
+    cy = ys - np.repeat(my, sizes)
+    sxx = np.add.reduceat(cx * cx, starts).tolist()
+    syy = np.add.reduceat(cy * cy, starts).tolist()
+    sxy = np.add.reduceat(cx * cy, starts).tolist()
+    centroids = list(zip(mx.tolist(), my.tolist(), strict=True))
+    normals: list[tuple[float, float]] = []
+    for (ox, oy), a, b, c in zip(centroids, sxx, sxy, syy, strict=True):
+        major = 0.5 * math.atan2(2.0 * b, a - c)
+        nx, ny = -math.sin(major), math.cos(major)
+        normals.append((-nx, -ny) if nx * ox + ny * oy < 0 else (nx, ny))
+    normal = np.array(normals)
+    rnx, rny = np.repeat(normal[:, 0], sizes), np.repeat(normal[:, 1], sizes)
+    t = cy * rnx - cx * rny  # along the line, direction (-n_y, n_x)
+    r = cx * rnx + cy * rny  # across it
+    ssr = np.add.reduceat(r * r, starts).tolist()
+    s_tt = np.add.reduceat(t * t, starts).tolist()
+    t_lo = np.minimum.reduceat(t, starts).tolist()
+    t_hi = np.maximum.reduceat(t, starts).tolist()
+    out: list[LineSegment] = []
+    for k, ((ox, oy), (nx, ny), size) in enumerate(zip(centroids, normals, sizes, strict=True)):
+        dx, dy = -ny, nx
+        ends = ((ox + t_lo[k] * dx, oy + t_lo[k] * dy), (ox + t_hi[k] * dx, oy + t_hi[k] * dy))
+        rms = math.sqrt(ssr[k] / size)
+        length = math.hypot(ends[1][0] - ends[0][0], ends[1][1] - ends[0][1])
+        if not (length >= min_length_m and rms <= max_rms_m):
+            continue
+        s2 = max(ssr[k] / max(size - 2, 1), range_std_m**2)
+        phi_var = s2 / s_tt[k] if s_tt[k] > 0 else math.inf
+        t_foot = ox * dx + oy * dy
+        out.append(LineSegment(
+            rho_m=nx * ox + ny * oy,
+            phi_rad=math.atan2(ny, nx),
+            rho_var=s2 / size + t_foot * t_foot * phi_var,
+            phi_var=phi_var,
+            endpoints=np.array(ends),
+            n_points=size,
+            rms_m=rms,
+            rho_phi_cov=t_foot * phi_var if math.isfinite(phi_var) else 0.0,
+        ))
+    return out
 
 
 def fit_line(points: FloatArray, range_std_m: float = 0.0) -> LineSegment:
-    """Total-least-squares line through ``(n, 2)`` points (:func:`fit_lines` of one set)."""
+    """Total-least-squares line through ``(n, 2)`` points (:func:`fit_lines` of one piece)."""
     if len(points) < 2:
         raise InputError(f"fit_line needs at least 2 points, got {len(points)}")
-    n = len(points)
-    fits = fit_lines(np.asarray(points, dtype=np.float64), np.arange(n), np.array([n]),
-                     range_std_m)
-    return fits.segment(0)
+    p = np.asarray(points, dtype=np.float64)
+    return fit_lines(p[:, 0], p[:, 1], [[(0, len(p))]], range_std_m)[0]
 
 
-def tls_rms(points: FloatArray) -> float:
-    """The residual RMS of the total-least-squares line through ``(n, 2)`` points, from the
-    smaller eigenvalue of their 2x2 scatter in closed form (``rms = sqrt(lambda_min / n)``):
-    :func:`fit_line`'s ``rms_m`` without the rest of the fit."""
-    centred = points - points.mean(axis=0)
-    sxx = float(centred[:, 0] @ centred[:, 0])
-    syy = float(centred[:, 1] @ centred[:, 1])
-    sxy = float(centred[:, 0] @ centred[:, 1])
+def tls_rms(x: FloatArray, y: FloatArray) -> float:
+    """The residual RMS of the total-least-squares line through the points ``(x, y)``, from
+    the smaller eigenvalue of their 2x2 scatter in closed form (``rms = sqrt(lambda_min /
+    n)``): :func:`fit_lines`' ``rms_m`` without the rest of the fit."""
+    cx, cy = x - x.mean(), y - y.mean()
+    sxx, syy, sxy = float(cx @ cx), float(cy @ cy), float(cx @ cy)
     half_trace = 0.5 * (sxx + syy)
     lam = half_trace - math.sqrt(max(0.25 * (sxx - syy) ** 2 + sxy * sxy, 0.0))
-    return math.sqrt(max(lam, 0.0) / len(points))
+    return math.sqrt(max(lam, 0.0) / len(x))

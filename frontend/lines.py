@@ -26,10 +26,11 @@ import numpy as np
 
 from twinslam.frontend.checks import require_positive
 from twinslam.frontend.errors import ConfigError, InputError
-from twinslam.frontend.linefit import LineSegment, fit_line, fit_lines, tls_rms
+from twinslam.frontend.linefit import LineSegment, fit_line, fit_lines
 from twinslam.frontend.se2 import Pose2, wrap_angle
+from twinslam.frontend.split_merge import split_and_merge
 from twinslam.frontend.types import FloatArray, Observations, RobotDescription, ScanSample
-from twinslam.frontend.vertices import Walls, intersections, meeting_pairs, to_range_bearing
+from twinslam.frontend.vertices import Wall, end_gaps, intersection, meeting_pairs, to_range_bearing
 
 __all__ = [
     "CompassConfig",
@@ -40,7 +41,6 @@ __all__ = [
     "LineSegment",
     "StructuralCompass",
     "fit_line",
-    "tls_rms",
 ]
 
 #: A wall segment counts for the compass only when its normal is this well known [rad].
@@ -91,27 +91,6 @@ class LineFeatures:
     corners: Observations
 
 
-def _split(points: FloatArray, tolerance: float, out: list[tuple[int, int]], start: int) -> None:
-    """Recursive split: cut a run at its point farthest from the chord (Douglas-Peucker)."""
-    n = len(points)
-    if n < 3:
-        out.append((start, start + n))
-        return
-    chord = points[-1] - points[0]
-    length = float(np.hypot(*chord))
-    if length == 0.0:
-        dist = np.hypot(*(points - points[0]).T)
-    else:
-        rel = points - points[0]
-        dist = np.abs(chord[0] * rel[:, 1] - chord[1] * rel[:, 0]) / length
-    k = int(np.argmax(dist))
-    if dist[k] <= tolerance or k in (0, n - 1):
-        out.append((start, start + n))
-        return
-    _split(points[: k + 1], tolerance, out, start)
-    _split(points[k:], tolerance, out, start + k)
-
-
 class LineExtractor:
     """Scan -> wall segments and corners in the base frame (split-and-merge, TLS refinement)."""
 
@@ -131,104 +110,47 @@ class LineExtractor:
         ranges = np.asarray(scan.ranges, dtype=np.float64)
         if not (math.isfinite(scan.angle_min) and math.isfinite(scan.angle_increment)):
             raise InputError(f"scan at {scan.stamp_ns} ns: angle_min/angle_increment not finite")
-        cos, sin = self._directions(scan)
+        ux, uy = self._directions(scan)
         with np.errstate(invalid="ignore"):
             valid = np.isfinite(ranges) & (ranges >= max(scan.range_min, 1e-6))
             valid &= ranges <= scan.range_max
         idx = np.flatnonzero(valid)
-        if len(idx) == 0:
-            return ()
         r = ranges[idx]
-        points = self._mount.apply(np.column_stack([r * cos[idx], r * sin[idx]]))
-        run_points, runs = self._runs(points)
-        pieces: list[list[tuple[int, int]]] = []
-        for start, end, closed in runs:
-            cuts: list[tuple[int, int]] = []
-            _split(run_points[start:end], cfg.split_distance_m, cuts, start)
-            merged = self._merge(run_points, [[cut] for cut in cuts])
-            if closed and len(merged) > 1:  # a closed loop: its last piece may continue its first
-                seam = self._merge(run_points, [merged[-1], merged[0]])
-                if len(seam) == 1:
-                    merged = [seam[0], *merged[1:-1]]
-            pieces.extend(merged)
-        # a piece counts the point two cut pieces share twice, as their union does
-        sizes = np.array([sum(b - a for a, b in piece) for piece in pieces], dtype=np.int64)
-        kept = [piece for piece, size in zip(pieces, sizes) if size >= cfg.min_points]
-        if not kept:
-            return ()
-        index = np.concatenate([np.arange(a, b) for piece in kept for a, b in piece])
-        fits = fit_lines(run_points, index, sizes[sizes >= cfg.min_points], cfg.range_std_m)
-        good = (fits.length_m >= cfg.min_length_m) & (fits.rms_m <= cfg.max_rms_m)
-        return tuple(fits.segment(int(i)) for i in np.flatnonzero(good))
+        x, y, pieces = split_and_merge(
+            r * ux[idx] + self._mount.x,
+            r * uy[idx] + self._mount.y,
+            max_gap_m=cfg.max_gap_m,
+            split_distance_m=cfg.split_distance_m,
+            max_rms_m=cfg.max_rms_m,
+            min_points=cfg.min_points,
+        )
+        return tuple(fit_lines(x, y, pieces, cfg.range_std_m, min_length_m=cfg.min_length_m,
+                               max_rms_m=cfg.max_rms_m))
 
     def _directions(self, scan: ScanSample) -> tuple[FloatArray, FloatArray]:
-        """The cosines and sines of the scan's beam angles (kept while the beams stay)."""
+        """The base-frame directions of the scan's beams (kept while the beams stay)."""
         key = (scan.angle_min, scan.angle_increment, len(scan.ranges))
         if self._beams is None or self._beams[0] != key:
-            angles = scan.angles()
-            self._beams = (key, np.cos(angles), np.sin(angles))
+            u = self._mount.apply_vector(
+                np.column_stack([np.cos(scan.angles()), np.sin(scan.angles())])
+            )
+            self._beams = (key, u[:, 0].copy(), u[:, 1].copy())
         return self._beams[1], self._beams[2]
-
-    def _runs(self, points: FloatArray) -> tuple[FloatArray, list[tuple[int, int, bool]]]:
-        """Split consecutive points at gaps; the last run joins the first across the seam.
-
-        Returns the points of the runs that can give a segment, one run after another, and
-        each run's ``(start, end)`` in them with whether it closes on itself (a full loop
-        without a gap).  A run of ``m`` points splits into pieces that together count at most
-        ``2 m - 2`` points (neighbouring pieces share one), so a run with ``2 m - 2`` below
-        ``min_points`` is left out."""
-        cfg = self.config
-        n = len(points)
-        gaps = np.hypot(*np.diff(points, axis=0).T) > cfg.max_gap_m
-        bounds = np.concatenate(([0], np.flatnonzero(gaps) + 1, [n]))
-        spans = [[(int(a), int(b))] for a, b in zip(bounds[:-1], bounds[1:])]
-        touching = bool(np.hypot(*(points[0] - points[-1])) <= cfg.max_gap_m)
-        if len(spans) > 1 and touching:
-            spans[0] = spans.pop() + spans[0]
-        closed = touching and len(spans) == 1
-        order: list[FloatArray] = []
-        runs: list[tuple[int, int, bool]] = []
-        start = 0
-        for span in spans:
-            size = sum(b - a for a, b in span)
-            if 2 * size - 2 < cfg.min_points:
-                continue
-            order.extend(np.arange(a, b) for a, b in span)
-            runs.append((start, start + size, closed))
-            start += size
-        if not runs:
-            return np.zeros((0, 2)), []
-        return points[np.concatenate(order)], runs
-
-    def _merge(
-        self, points: FloatArray, pieces: list[list[tuple[int, int]]]
-    ) -> list[list[tuple[int, int]]]:
-        """Join consecutive pieces (each a list of ``(start, end)`` spans of ``points``) that
-        the split cut apart but that lie on one line: their union's total-least-squares fit
-        stays within ``max_rms_m``."""
-        merged: list[list[tuple[int, int]]] = []
-        for piece in pieces:
-            if merged:
-                last = merged[-1]
-                gap = float(np.hypot(*(points[piece[0][0]] - points[last[-1][1] - 1])))
-                if gap <= self.config.max_gap_m:  # pieces of the split share an end
-                    union = np.concatenate([points[a:b] for a, b in last + piece])
-                    residual = tls_rms(union) if len(union) > 2 else 0.0
-                    if residual <= self.config.max_rms_m:
-                        merged[-1] = last + piece
-                        continue
-            merged.append(piece)
-        return merged
 
     def _corners(self, stamp_ns: int, segments: tuple[LineSegment, ...]) -> Observations:
         """Intersections of segment pairs whose ends meet at a steep enough angle
         (:func:`~twinslam.frontend.vertices.meeting_pairs`), as range-bearing observations."""
         cfg = self.config
-        walls = Walls.of(segments)
-        i, j = meeting_pairs(walls, cfg.corner_gap_m, cfg.corner_min_angle_rad)
-        p, cov_p = intersections(walls, i, j)
-        r, bearing, cov = to_range_bearing(p, cov_p)
-        return Observations(stamp_ns, r, bearing, cov)
+        walls = [Wall.of(s) for s in segments]
+        pairs = meeting_pairs(walls, end_gaps(walls), cfg.corner_gap_m, cfg.corner_min_angle_rad)
+        rows = [to_range_bearing(*intersection(walls[i], walls[j])) for i, j in pairs]
+        return Observations(
+            stamp_ns,
+            np.array([r for r, _, _ in rows], dtype=np.float64),
+            np.array([b for _, b, _ in rows], dtype=np.float64),
+            np.array([[[c[0], c[1]], [c[1], c[2]]] for _, _, c in rows],
+                     dtype=np.float64).reshape(-1, 2, 2),
+        )
 
 
 @dataclass(frozen=True, slots=True)
