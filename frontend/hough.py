@@ -21,12 +21,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from itertools import pairwise
 
 import numpy as np
 
 from twinslam.frontend.checks import require_positive
 from twinslam.frontend.errors import ConfigError
-from twinslam.frontend.lines import LineConfig, LineSegment, fit_line
+from twinslam.frontend.linefit import LineSegment, fit_lines
+from twinslam.frontend.lines import LineConfig
 from twinslam.frontend.se2 import Pose2
 from twinslam.frontend.types import FloatArray, RobotDescription, ScanSample
 
@@ -63,6 +65,7 @@ class HoughExtractor:
         self._theta = np.arange(0.0, math.pi, config.theta_step_rad)
         self._cos, self._sin = np.cos(self._theta), np.sin(self._theta)
         self._n_rho = 2 * math.ceil(config.max_range_m / config.rho_step_m) + 1
+        self._offsets = self._n_rho * np.arange(len(self._theta))
 
     def segments(self, scan: ScanSample) -> tuple[LineSegment, ...]:
         cfg, lc = self.config, self.lines
@@ -77,19 +80,22 @@ class HoughExtractor:
         local = np.column_stack([ranges[idx] * np.cos(angles[idx]),
                                  ranges[idx] * np.sin(angles[idx])])
         points = self._mount.apply(local)
-        left = np.ones(len(points), dtype=bool)
-        out: list[LineSegment] = []
+        # every point's vote in every theta column, once: a line's inliers then take theirs
+        # back, which leaves the votes of the points that are left
+        rho = points[:, 0:1] * self._cos[None, :] + points[:, 1:2] * self._sin[None, :]
         half = self._n_rho // 2
+        bins = np.clip(np.round(rho / cfg.rho_step_m).astype(np.int64) + half,
+                       0, self._n_rho - 1)
+        flat = bins + self._offsets[None, :]
+        cells = self._n_rho * len(self._theta)
+        votes = np.bincount(flat.ravel(), minlength=cells)
+        left = np.ones(len(points), dtype=bool)
+        remaining = len(points)
+        runs: list[FloatArray] = []
         for _ in range(cfg.max_lines):
-            pts = points[left]
-            if len(pts) < lc.min_points:
+            if remaining < lc.min_points:
                 break
-            rho = pts[:, 0:1] * self._cos[None, :] + pts[:, 1:2] * self._sin[None, :]
-            bins = np.clip(np.round(rho / cfg.rho_step_m).astype(np.int64) + half,
-                           0, self._n_rho - 1)
-            flat = bins + self._n_rho * np.arange(len(self._theta))[None, :]
-            votes = np.bincount(flat.ravel(), minlength=self._n_rho * len(self._theta))
-            best = int(np.argmax(votes))
+            best = int(votes.argmax())
             if votes[best] < lc.min_points:
                 break
             t, r = divmod(best, self._n_rho)
@@ -97,21 +103,22 @@ class HoughExtractor:
             dist = np.abs(points[:, 0] * self._cos[t] + points[:, 1] * self._sin[t] - line_rho)
             inliers = np.flatnonzero(left & (dist <= cfg.inlier_distance_m))
             left[inliers] = False
-            out.extend(self._refined(points, inliers))
-        return tuple(out)
+            remaining -= len(inliers)
+            votes -= np.bincount(flat[inliers].ravel(), minlength=cells)
+            runs.extend(self._runs(points[inliers]))
+        x = np.concatenate([run[:, 0] for run in runs]) if runs else np.zeros(0)
+        y = np.concatenate([run[:, 1] for run in runs]) if runs else np.zeros(0)
+        ends = np.cumsum([0, *(len(run) for run in runs)]).tolist()
+        pieces = [[(a, b)] for a, b in pairwise(ends)]
+        return tuple(fit_lines(x, y, pieces, lc.range_std_m, min_length_m=lc.min_length_m,
+                               max_rms_m=lc.max_rms_m))
 
-    def _refined(self, points: FloatArray, inliers: np.ndarray) -> list[LineSegment]:
-        """The runs of one Hough line's points, each refined by least squares."""
+    def _runs(self, pts: FloatArray) -> list[FloatArray]:
+        """The runs of one Hough line's points (in scan order) with at least ``min_points``:
+        each is refined by least squares."""
         lc = self.lines
-        if len(inliers) < lc.min_points:
+        if len(pts) < lc.min_points:
             return []
-        pts = points[inliers]
         gaps = np.hypot(*np.diff(pts, axis=0).T) > lc.max_gap_m
-        out: list[LineSegment] = []
-        for run in np.split(pts, np.flatnonzero(gaps) + 1):
-            if len(run) < lc.min_points:
-                continue
-            seg = fit_line(run, lc.range_std_m)
-            if seg.length_m >= lc.min_length_m and seg.rms_m <= lc.max_rms_m:
-                out.append(seg)
-        return out
+        return [run for run in np.split(pts, np.flatnonzero(gaps) + 1)
+                if len(run) >= lc.min_points]

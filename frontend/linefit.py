@@ -150,8 +150,9 @@ def tls_rms(x: FloatArray, y: FloatArray) -> float:
     """The residual RMS of the total-least-squares line through the points ``(x, y)``, from
     the smaller eigenvalue of their 2x2 scatter in closed form (``rms = sqrt(lambda_min /
     n)``): :func:`fit_lines`' ``rms_m`` without the rest of the fit."""
-    cx, cy = x - x.mean(), y - y.mean()
+    n = len(x)
+    cx, cy = x - x.sum() / n, y - y.sum() / n
     sxx, syy, sxy = float(cx @ cx), float(cy @ cy), float(cx @ cy)
     half_trace = 0.5 * (sxx + syy)
     lam = half_trace - math.sqrt(max(0.25 * (sxx - syy) ** 2 + sxy * sxy, 0.0))
-    return math.sqrt(max(lam, 0.0) / len(x))
+    return math.sqrt(max(lam, 0.0) / n)

@@ -92,11 +92,11 @@ def _split(x: FloatArray, y: FloatArray, a: int, b: int, tolerance: float, out: 
     rx, ry = x[a:b] - x0, y[a:b] - y0
     if length == 0.0:
         dist = np.hypot(rx, ry)
-        k = int(np.argmax(dist))
+        k = int(dist.argmax())
         far = float(dist[k])
     else:
         cross = np.abs(cx * ry - cy * rx)
-        k = int(np.argmax(cross))
+        k = int(cross.argmax())
         far = float(cross[k]) / length
     if far <= tolerance or k in (0, b - a - 1):
         out.append((a, b))
