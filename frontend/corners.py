@@ -190,8 +190,8 @@ class CornerDetector:
             beams = [self._beam_of(end, scan, n, full) for end in wall.ends]
             for e in (0, 1):
                 row = gaps[2 * s_idx + e]
-                if any(g <= self.lines.corner_gap_m for k, g in enumerate(row)
-                       if k // 2 != s_idx):
+                others = row[: 2 * s_idx] + row[2 * s_idx + 2:]
+                if others and min(others) <= self.lines.corner_gap_m:
                     continue  # the end meets another segment
                 step = _outward(beams[e], beams[1 - e], n, full)
                 found = self._beyond(scan, ranges, wall, beams[e], step, full)

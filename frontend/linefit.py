@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from itertools import accumulate
 
 import numpy as np
 
@@ -65,10 +66,10 @@ def gather(pieces: Sequence[Piece]) -> tuple[IntArray, list[int]]:
     """The point indices of all pieces, one piece after another, and each piece's size (a
     point in two of a piece's spans counts twice)."""
     spans = [span for piece in pieces for span in piece]
-    lengths = np.array([b - a for a, b in spans], dtype=np.int64)
-    first = np.array([a for a, _ in spans], dtype=np.int64)
-    before = np.cumsum(lengths) - lengths
-    index = np.arange(int(lengths.sum()), dtype=np.int64) + np.repeat(first - before, lengths)
+    lengths = [b - a for a, b in spans]
+    # span k (from a_k) fills index[o_k : o_k + length_k] with arange(o_k, ...) + a_k - o_k
+    shift = [a - o for (a, _), o in zip(spans, accumulate([0, *lengths[:-1]]), strict=True)]
+    index = np.arange(sum(lengths), dtype=np.int64) + np.repeat(shift, lengths)
     return index, [sum(b - a for a, b in piece) for piece in pieces]
 
 
@@ -90,7 +91,7 @@ def fit_lines(
     index, sizes = gather(pieces)
     if min(sizes) < 2:
         raise InputError(f"fit_lines needs at least 2 points a line, got {min(sizes)}")
-    starts = np.cumsum([0, *sizes[:-1]])
+    starts = list(accumulate([0, *sizes[:-1]]))
     n = np.array(sizes, dtype=np.float64)
     xs, ys = x[index], y[index]
     mx = np.add.reduceat(xs, starts) / n

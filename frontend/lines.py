@@ -111,10 +111,9 @@ class LineExtractor:
         if not (math.isfinite(scan.angle_min) and math.isfinite(scan.angle_increment)):
             raise InputError(f"scan at {scan.stamp_ns} ns: angle_min/angle_increment not finite")
         ux, uy = self._directions(scan)
-        with np.errstate(invalid="ignore"):
-            valid = np.isfinite(ranges) & (ranges >= max(scan.range_min, 1e-6))
-            valid &= ranges <= scan.range_max
-        idx = np.flatnonzero(valid)
+        # NaN compares false
+        valid = (ranges >= max(scan.range_min, 1e-6)) & (ranges <= scan.range_max)
+        idx = np.flatnonzero(valid & np.isfinite(ranges))
         r = ranges[idx]
         x, y, pieces = split_and_merge(
             r * ux[idx] + self._mount.x,

@@ -66,7 +66,7 @@ def _runs(
     n = len(x)
     if n == 0:
         return x, y, []
-    cuts = np.flatnonzero(np.hypot(np.diff(x), np.diff(y)) > max_gap_m) + 1
+    cuts = np.flatnonzero(np.hypot(x[1:] - x[:-1], y[1:] - y[:-1]) > max_gap_m) + 1
     bounds = [0, *cuts.tolist(), n]
     touching = math.hypot(float(x[0] - x[-1]), float(y[0] - y[-1])) <= max_gap_m
     if len(bounds) > 2 and touching:  # the last run continues the first across the seam

@@ -58,7 +58,12 @@ def end_gaps(walls: Sequence[Wall]) -> list[list[float]]:
     """``gaps[2 s + e][2 u + f]``: the distance between end ``e`` of wall ``s`` and end ``f``
     of wall ``u``."""
     ends = [end for wall in walls for end in wall.ends]
-    return [[math.hypot(px - qx, py - qy) for qx, qy in ends] for px, py in ends]
+    gaps = [[0.0] * len(ends) for _ in ends]
+    for i, (px, py) in enumerate(ends):
+        row = gaps[i]
+        for j in range(i + 1, len(ends)):
+            row[j] = gaps[j][i] = math.hypot(px - ends[j][0], py - ends[j][1])
+    return gaps
 
 
 def meeting_pairs(
