@@ -9,7 +9,7 @@ transform of :mod:`twinslam.frontend.hough`.  Two kinds of point landmark are re
   ``LineConfig.corner_gap_m`` and whose lines cross at least ``corner_min_angle_rad`` steeply,
   at a *concave* vertex (the robot sees the inner faces of both walls).  Its position is the
   intersection of the two fitted lines, its covariance propagated from both lines'
-  (:func:`~twinslam.frontend.lines.intersection`).
+  (:func:`~twinslam.frontend.vertices.intersection`).
 - **Door edge** (:attr:`LandmarkKind.DOOR_EDGE`): a *convex* wall vertex, the end of a wall with
   free space beyond it: a door jamb, the mouth of an alcove, the outside of a corner.  Seen as
   one segment, a segment end is a door edge when the beams just beyond it pass the wall's line:
@@ -181,8 +181,8 @@ class CornerDetector:
         """Segment ends with free space beyond (module docstring), not meeting another
         segment."""
         n = len(scan.ranges)
-        if n < 2:
-            return []
+        if n < 2 or scan.angle_increment == 0.0:
+            return []  # no beams beyond an end to look at
         full = abs(scan.angle_increment) * n >= 2.0 * math.pi - 1.5 * abs(scan.angle_increment)
         ranges = np.asarray(scan.ranges, dtype=np.float64)
         out: list[_Feature] = []

@@ -9,7 +9,7 @@ the transform repeated on the rest, until the best cell has fewer than ``LineCon
 votes or ``max_lines`` lines were taken: a strong wall no longer drowns a weaker one.  Each
 line's points are cut into runs where consecutive points (in scan order) are farther apart than
 ``LineConfig.max_gap_m``; a run with at least ``min_points`` points, ``min_length_m`` long, is
-refined by the total-least-squares fit of :func:`~twinslam.frontend.lines.fit_line` (with its
+refined by the total-least-squares fit of :func:`~twinslam.frontend.linefit.fit_lines` (with its
 first-order variances) and kept when its residual RMS is within ``max_rms_m``.
 
 The alternative to split-and-merge (:class:`~twinslam.frontend.lines.LineExtractor`) that

@@ -43,7 +43,7 @@ __all__ = [
     "fit_line",
 ]
 
-#: A wall segment counts for the compass only when its normal is this well known [rad].
+#: A quarter turn [rad]: a wall's implied heading is known modulo this.
 _HALF_PI = 0.5 * math.pi
 
 
@@ -111,7 +111,7 @@ class LineExtractor:
         if not (math.isfinite(scan.angle_min) and math.isfinite(scan.angle_increment)):
             raise InputError(f"scan at {scan.stamp_ns} ns: angle_min/angle_increment not finite")
         ux, uy = self._directions(scan)
-        # NaN compares false
+        # a comparison with NaN is false; isfinite drops an infinity a bound lets through
         valid = (ranges >= max(scan.range_min, 1e-6)) & (ranges <= scan.range_max)
         idx = np.flatnonzero(valid & np.isfinite(ranges))
         r = ranges[idx]
@@ -127,12 +127,12 @@ class LineExtractor:
                                max_rms_m=cfg.max_rms_m))
 
     def _directions(self, scan: ScanSample) -> tuple[FloatArray, FloatArray]:
-        """The base-frame directions of the scan's beams (kept while the beams stay)."""
+        """The unit vectors of the scan's beams in the base frame, kept for the next scan with
+        the same beams."""
         key = (scan.angle_min, scan.angle_increment, len(scan.ranges))
         if self._beams is None or self._beams[0] != key:
-            u = self._mount.apply_vector(
-                np.column_stack([np.cos(scan.angles()), np.sin(scan.angles())])
-            )
+            angles = scan.angles()
+            u = self._mount.apply_vector(np.column_stack([np.cos(angles), np.sin(angles)]))
             self._beams = (key, u[:, 0].copy(), u[:, 1].copy())
         return self._beams[1], self._beams[2]
 
