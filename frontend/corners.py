@@ -9,7 +9,7 @@ transform of :mod:`twinslam.frontend.hough`.  Two kinds of point landmark are re
   ``LineConfig.corner_gap_m`` and whose lines cross at least ``corner_min_angle_rad`` steeply,
   at a *concave* vertex (the robot sees the inner faces of both walls).  Its position is the
   intersection of the two fitted lines, its covariance propagated from both lines'
-  (:func:`~twinslam.frontend.lines.intersection`).
+  (:func:`~twinslam.frontend.vertices.intersection`).
 - **Door edge** (:attr:`LandmarkKind.DOOR_EDGE`): a *convex* wall vertex, the end of a wall with
   free space beyond it: a door jamb, the mouth of an alcove, the outside of a corner.  Seen as
   one segment, a segment end is a door edge when the beams just beyond it pass the wall's line:
@@ -45,15 +45,7 @@ import numpy as np
 from twinslam.frontend.checks import require_choice, require_nonnegative, require_positive
 from twinslam.frontend.errors import ConfigError
 from twinslam.frontend.hough import HoughConfig, HoughExtractor
-from twinslam.frontend.lines import (
-    LineConfig,
-    LineExtractor,
-    LineFeatures,
-    LineSegment,
-    intersection,
-    meeting,
-    to_range_bearing,
-)
+from twinslam.frontend.lines import LineConfig, LineExtractor, LineFeatures, LineSegment
 from twinslam.frontend.se2 import Pose2, wrap_angle
 from twinslam.frontend.types import (
     FloatArray,
@@ -61,6 +53,16 @@ from twinslam.frontend.types import (
     Observations,
     RobotDescription,
     ScanSample,
+)
+from twinslam.frontend.vertices import (
+    Cov2,
+    Point,
+    Wall,
+    concave,
+    end_gaps,
+    intersection,
+    meeting_pairs,
+    to_range_bearing,
 )
 
 Segmenter = Literal["split_merge", "hough"]
@@ -119,9 +121,11 @@ class CornerFeatures:
 
 
 class _Feature:
+    """A feature in the base frame: its point, covariance and :class:`LandmarkKind`."""
+
     __slots__ = ("cov", "kind", "point")
 
-    def __init__(self, point: FloatArray, cov: FloatArray, kind: LandmarkKind) -> None:
+    def __init__(self, point: Point, cov: Cov2, kind: LandmarkKind) -> None:
         self.point, self.cov, self.kind = point, cov, kind
 
 
@@ -148,83 +152,80 @@ class CornerDetector:
                ) -> CornerFeatures:
         """The features of ``scan``; ``segments`` if already extracted from it."""
         segs = self.segments(scan) if segments is None else segments
-        features = self._vertices(segs)
+        walls = [Wall.of(s) for s in segs]
+        gaps = end_gaps(walls)
+        features = self._vertices(walls, gaps)
         if self.config.door_edges:
-            features += self._edges(scan, segs)
+            features += self._edges(scan, walls, gaps)
         return CornerFeatures(segs, self._observations(scan, features))
-
 
     def features(self, scan: ScanSample, lines: LineFeatures) -> CornerFeatures:
         """The features from a line extraction already made of ``scan``."""
         return self.detect(scan, lines.segments)
 
     # ------------------------------------------------------------------------------------
-    def _vertices(self, segs: tuple[LineSegment, ...]) -> list[_Feature]:
+    def _vertices(self, walls: list[Wall], gaps: list[list[float]]) -> list[_Feature]:
         """Intersections of meeting segment pairs, concave ones corners, convex ones edges."""
         out: list[_Feature] = []
-        gap, angle = self.lines.corner_gap_m, self.lines.corner_min_angle_rad
-        for i in range(len(segs)):
-            for j in range(i + 1, len(segs)):
-                a, b = segs[i], segs[j]
-                if not meeting(a, b, gap, angle):
-                    continue
-                p, cov = intersection(a, b)
-                kind = LandmarkKind.CORNER if _concave(a, b, p) else LandmarkKind.DOOR_EDGE
-                out.append(_Feature(p, cov, kind))
+        lc = self.lines
+        for i, j in meeting_pairs(walls, gaps, lc.corner_gap_m, lc.corner_min_angle_rad):
+            p, cov = intersection(walls[i], walls[j])
+            kind = LandmarkKind.CORNER if concave(walls[i], walls[j], p) else (
+                LandmarkKind.DOOR_EDGE)
+            out.append(_Feature(p, cov, kind))
         return out
 
-    def _edges(self, scan: ScanSample, segs: tuple[LineSegment, ...]) -> list[_Feature]:
+    def _edges(
+        self, scan: ScanSample, walls: list[Wall], gaps: list[list[float]]
+    ) -> list[_Feature]:
         """Segment ends with free space beyond (module docstring), not meeting another
         segment."""
         n = len(scan.ranges)
-        if n < 2:
-            return []
+        if n < 2 or scan.angle_increment == 0.0:
+            return []  # no beams beyond an end to look at
         full = abs(scan.angle_increment) * n >= 2.0 * math.pi - 1.5 * abs(scan.angle_increment)
         ranges = np.asarray(scan.ranges, dtype=np.float64)
-        base_to_scan = self._mount.inverse()
-        ends = np.array([seg.endpoints for seg in segs]).reshape(-1, 2)
-        owner = np.repeat(np.arange(len(segs)), 2)
-        near = np.hypot(*(ends[:, None, :] - ends[None, :, :]).transpose(2, 0, 1))
-        near = (near <= self.lines.corner_gap_m) & (owner[:, None] != owner[None, :])
-        meets = near.any(axis=1)
         out: list[_Feature] = []
-        for s_idx, seg in enumerate(segs):
-            ends_scan = base_to_scan.apply(seg.endpoints)
-            beams = np.round(
-                (np.arctan2(ends_scan[:, 1], ends_scan[:, 0]) - scan.angle_min)
-                / scan.angle_increment
-            ).astype(np.int64)
-            if full:
-                beams %= n
+        for s_idx, wall in enumerate(walls):
+            beams = [self._beam_of(end, scan, n, full) for end in wall.ends]
             for e in (0, 1):
-                end = seg.endpoints[e]
-                if meets[2 * s_idx + e]:
-                    continue
-                step = _outward(int(beams[e]), int(beams[1 - e]), n, full)
-                found = self._beyond(scan, ranges, seg, int(beams[e]), step, full)
-                if found is None:
-                    continue
-                last, q = found
-                out.append(self._edge_at(seg, end if last is None else last, q))
+                row = gaps[2 * s_idx + e]
+                others = row[: 2 * s_idx] + row[2 * s_idx + 2:]
+                if others and min(others) <= self.lines.corner_gap_m:
+                    continue  # the end meets another segment
+                step = _outward(beams[e], beams[1 - e], n, full)
+                found = self._beyond(scan, ranges, wall, beams[e], step, full)
+                if found is not None:
+                    last, q = found
+                    out.append(self._edge_at(wall, wall.ends[e] if last is None else last, q))
         return out
+
+    def _beam_of(self, p: Point, scan: ScanSample, n: int, full: bool) -> int:
+        """The index of the beam towards the base-frame point ``p``."""
+        m = self._mount
+        dx, dy = p[0] - m.x, p[1] - m.y
+        c, s = math.cos(m.theta), math.sin(m.theta)
+        bearing = math.atan2(-s * dx + c * dy, c * dx + s * dy)
+        beam = round((bearing - scan.angle_min) / scan.angle_increment)
+        return beam % n if full else beam
 
     def _beyond(
         self,
         scan: ScanSample,
         ranges: FloatArray,
-        seg: LineSegment,
+        wall: Wall,
         beam: int,
         step: int,
         full: bool,
-    ) -> tuple[FloatArray | None, FloatArray] | None:
+    ) -> tuple[Point | None, Point] | None:
         """Whether the beams past a segment's end beam pass the wall's line (module
         docstring): ``(last, q)``, the last of them still on the line (``None``: the segment's
         own end) and the point where the first one behind it meets the line; else ``None``."""
         cfg = self.config
         n = len(ranges)
-        origin = np.array([self._mount.x, self._mount.y])
-        normal = np.array([math.cos(seg.phi_rad), math.sin(seg.phi_rad)])
-        last: FloatArray | None = None
+        ox, oy = self._mount.x, self._mount.y
+        offset = wall.rho - (ox * wall.nx + oy * wall.ny)
+        last: Point | None = None
         for k in range(1, cfg.edge_beams + 1):
             nxt = beam + k * step
             if full:
@@ -232,12 +233,12 @@ class CornerDetector:
             elif not 0 <= nxt < n:
                 return None  # the field of view cuts the segment here
             angle = scan.angle_min + nxt * scan.angle_increment + self._mount.theta
-            direction = np.array([math.cos(angle), math.sin(angle)])
-            along = float(direction @ normal)
+            ux, uy = math.cos(angle), math.sin(angle)
+            along = ux * wall.nx + uy * wall.ny
             if along <= 1e-6:
                 return None  # the beam runs away from the wall's line: no evidence
-            t_star = (seg.rho_m - float(origin @ normal)) / along
-            q = origin + t_star * direction
+            t_star = offset / along
+            q = (ox + t_star * ux, oy + t_star * uy)
             reading = float(ranges[nxt])
             if math.isfinite(reading) and scan.range_min <= reading <= scan.range_max:
                 depth = (reading - t_star) * along  # behind the line, perpendicular to it
@@ -252,68 +253,58 @@ class CornerDetector:
                 return None  # the wall may go on beyond the scanner's reach
         return None
 
-    def _edge_at(self, seg: LineSegment, end: FloatArray, q: FloatArray) -> _Feature:
+    def _edge_at(self, wall: Wall, end: Point, q: Point) -> _Feature:
         """The door edge between the last hit ``end`` and the next beam's point ``q``."""
-        normal = np.array([math.cos(seg.phi_rad), math.sin(seg.phi_rad)])
-        tangent = np.array([-normal[1], normal[0]])
-        t_end, t_q = float(end @ tangent), float(q @ tangent)
+        nx, ny = wall.nx, wall.ny
+        tx, ty = -ny, nx
+        t_end, t_q = end[0] * tx + end[1] * ty, q[0] * tx + q[1] * ty
         t_mid = 0.5 * (t_end + t_q)
-        p = seg.rho_m * normal + t_mid * tangent
+        var_rho, cov_rp, var_phi = wall.cov
         # the line's offset at tangent position t is d rho - t d phi
-        across = seg.rho_var - 2.0 * t_mid * seg.rho_phi_cov + t_mid * t_mid * seg.phi_var
+        across = var_rho - 2.0 * t_mid * cov_rp + t_mid * t_mid * var_phi
         along = (t_q - t_end) ** 2 / 12.0 + self.config.edge_along_std_m**2
-        cov = across * np.outer(normal, normal) + along * np.outer(tangent, tangent)
-        return _Feature(p, cov, LandmarkKind.DOOR_EDGE)
+        point = (wall.rho * nx + t_mid * tx, wall.rho * ny + t_mid * ty)
+        cov = (across * nx * nx + along * tx * tx, across * nx * ny + along * tx * ty,
+               across * ny * ny + along * ty * ty)
+        return _Feature(point, cov, LandmarkKind.DOOR_EDGE)
 
     def _observations(self, scan: ScanSample, features: list[_Feature]) -> Observations:
         cfg = self.config
         n = len(scan.ranges)
         first = scan.angle_min
         last = scan.angle_min + (n - 1) * scan.angle_increment
+        lo, hi = min(first, last), max(first, last)
         full = abs(scan.angle_increment) * n >= 2.0 * math.pi - 1.5 * abs(scan.angle_increment)
-        base_to_scan = self._mount.inverse()
-        ranges: list[float] = []
-        bearings: list[float] = []
-        covs: list[FloatArray] = []
+        m = self._mount
+        c, s = math.cos(m.theta), math.sin(m.theta)
+        rows: list[tuple[float, float, float, float, float, float]] = []
         kinds: list[int] = []
         for f in features:
-            in_scan = base_to_scan.apply(f.point)
-            if float(np.hypot(*in_scan)) > cfg.max_range_m:
+            dx, dy = f.point[0] - m.x, f.point[1] - m.y
+            sx, sy = c * dx + s * dy, -s * dx + c * dy  # in the scanner's frame
+            if math.hypot(sx, sy) > cfg.max_range_m:
                 continue
             if not full:
-                b = math.atan2(float(in_scan[1]), float(in_scan[0]))
-                lo, hi = min(first, last), max(first, last)
+                b = math.atan2(sy, sx)
                 if (wrap_angle(b - lo) < cfg.edge_margin_rad
                         or wrap_angle(hi - b) < cfg.edge_margin_rad):
                     continue
-            r, bearing, cov = to_range_bearing(f.point, f.cov)
-            if r <= 0.0 or not np.all(np.isfinite(cov)) or np.linalg.det(cov) <= 0.0:
+            if math.hypot(*f.point) <= 0.0:
                 continue
-            ranges.append(r)
-            bearings.append(bearing)
-            covs.append(cov)
+            r, bearing, (c_rr, c_rb, c_bb) = to_range_bearing(f.point, f.cov)
+            if not (math.isfinite(c_rr) and math.isfinite(c_rb) and math.isfinite(c_bb)
+                    and c_rr * c_bb - c_rb * c_rb > 0.0):
+                continue
+            rows.append((r, bearing, c_rr, c_rb, c_rb, c_bb))
             kinds.append(int(f.kind))
+        table = np.array(rows, dtype=np.float64).reshape(-1, 6)
         return Observations(
             scan.stamp_ns,
-            np.array(ranges, dtype=np.float64),
-            np.array(bearings, dtype=np.float64),
-            np.array(covs, dtype=np.float64).reshape(-1, 2, 2),
+            table[:, 0].copy(),
+            table[:, 1].copy(),
+            table[:, 2:].reshape(-1, 2, 2),
             kinds=np.array(kinds, dtype=np.int64),
         )
-
-
-def _concave(a: LineSegment, b: LineSegment, p: FloatArray) -> bool:
-    """At a concave vertex ``p`` each segment lies on the robot's side of the other's line:
-    ``(far end - p) . n < 0`` with ``n`` the other line's normal, which points from the robot
-    (the origin) towards its line."""
-    def far(seg: LineSegment) -> FloatArray:
-        d = np.hypot(*(seg.endpoints - p).T)
-        out: FloatArray = seg.endpoints[int(np.argmax(d))]
-        return out
-
-    n_a = np.array([math.cos(a.phi_rad), math.sin(a.phi_rad)])
-    n_b = np.array([math.cos(b.phi_rad), math.sin(b.phi_rad)])
-    return bool((far(b) - p) @ n_a < 0.0 and (far(a) - p) @ n_b < 0.0)
 
 
 def _outward(k_end: int, k_other: int, n: int, full: bool) -> int:
