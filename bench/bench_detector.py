@@ -26,7 +26,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from twinslam.compare.metrics import batch_nees
-from twinslam.frontend.cylinders import CylinderDetector, DetectorConfig
+from twinslam.frontend.cylinder_config import DetectorConfig
+from twinslam.frontend.cylinders import CylinderDetector
 from twinslam.frontend.se2 import Pose2, wrap_angle
 from twinslam.frontend.types import FloatArray, Recording, ScanSample, TruthSample
 from twinslam.sim.run import simulate

@@ -22,7 +22,8 @@ from collections import defaultdict
 
 import numpy as np
 
-from twinslam.frontend.cylinders import CylinderDetector, DetectorConfig
+from twinslam.frontend.cylinder_config import DetectorConfig
+from twinslam.frontend.cylinders import CylinderDetector
 from twinslam.frontend.se2 import wrap_angle
 from twinslam.frontend.types import FloatArray, ScanSample, TruthSample
 from twinslam.sim.run import simulate

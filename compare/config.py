@@ -33,7 +33,7 @@ from twinslam.frontend.checks import require_nonnegative, require_positive
 from twinslam.frontend.conditioning import ConditioningConfig
 from twinslam.frontend.config import build, dump_parameters, load_parameters, merge, to_dict
 from twinslam.frontend.corners import CornerConfig
-from twinslam.frontend.cylinders import DetectorConfig
+from twinslam.frontend.cylinder_config import DetectorConfig
 from twinslam.frontend.errors import ConfigError
 from twinslam.frontend.keyframes import KeyframeConfig
 from twinslam.frontend.lines import CompassConfig, LineConfig

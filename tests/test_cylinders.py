@@ -13,7 +13,8 @@ from scipy.optimize import least_squares
 from scipy.stats import chi2
 
 from twinslam.frontend.circle_fit import fit_circles, refine_fixed_radius
-from twinslam.frontend.cylinders import CylinderDetector, Detections, DetectorConfig
+from twinslam.frontend.cylinder_config import DetectorConfig
+from twinslam.frontend.cylinders import CylinderDetector, Detections
 from twinslam.frontend.errors import ConfigError, InputError
 from twinslam.frontend.se2 import Pose2, wrap_angle
 from twinslam.frontend.types import FloatArray, RobotDescription, ScanSample

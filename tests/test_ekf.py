@@ -34,7 +34,8 @@ from twinslam.frontend.association import (
     make_policy,
 )
 from twinslam.frontend.checks import SYMMETRY_RTOL, _accepts_psd_3x3
-from twinslam.frontend.cylinders import CylinderDetector, DetectorConfig
+from twinslam.frontend.cylinder_config import DetectorConfig
+from twinslam.frontend.cylinders import CylinderDetector
 from twinslam.frontend.errors import ConfigError, InputError
 from twinslam.frontend.measurements import observations_from_landmarks
 from twinslam.frontend.noise import RangeBearingNoise, WheelNoise
