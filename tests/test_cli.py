@@ -379,7 +379,7 @@ def test_mrclam_unknown_association_holds_up_on_every_robot(
 
 
 def test_summary_over_robots_gives_medians_worst_and_ranges() -> None:
-    from twinslam.compare.cli import _over_robots
+    from twinslam.compare.cli_summary import over_robots
 
     def row(
         robot: int,
@@ -405,7 +405,7 @@ def test_summary_over_robots_gives_medians_worst_and_ranges() -> None:
         row(3, 0.3, 16, 0.7, 95.0),
         row(4, 9.9, 99, None, None, error="failed"),
     ]
-    header, rule, line = _over_robots(rows)
+    header, rule, line = over_robots(rows)
     assert rule.startswith("|---|")
     assert header.startswith("| estimator | robots |")
     assert line == "| ekf | 3 | 0.300 / 0.500 | 15-17 | 0.70-4.80 | 95.0 / 90.0 |"

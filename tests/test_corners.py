@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from twinslam.compare.cli import SENSOR_CHOICES
+from twinslam.compare.cli_run import SENSOR_CHOICES
 from twinslam.ekf.slam import EkfConfig, EkfSlam
 from twinslam.frontend.association import AssociationConfig, LandmarkBelief, make_policy
 from twinslam.frontend.corners import CornerConfig, CornerDetector
