@@ -388,7 +388,7 @@ def test_belief_hph_equals_joint_marginal_with_pending_odometry() -> None:
     graph = slam.factor_graph()
     values = slam._isam.calculateEstimate()
     k = slam.keyframe_count
-    pending = slam._pending
+    pending = slam._vars.pending
     graph.add(gtsam.BetweenFactorPose2(X(k - 1), X(k), to_gtsam(pending.delta),
                                        gtsam.noiseModel.Gaussian.Covariance(pending.cov)))
     values.insert(X(k), values.atPose2(X(k - 1)).compose(to_gtsam(pending.delta)))
