@@ -180,9 +180,20 @@ def judge_unknown(row: Row, known: Row | None) -> dict[str, bool] | None:
         "dup": ekf["duplicates"] == 0 and graph["duplicates"] == 0,
         "spur": ekf["spurious"] == 0 and graph["spurious"] == 0,
     }
-    if known is not None and "error" not in known.values["graph"]:
+    if baseline_ok(known):
+        assert known is not None
         out["ate_known"] = graph["ate"] <= KNOWN_ATE_RATIO_MAX * known.values["graph"]["ate"]
     return out
+
+
+def baseline_ok(known: Row | None) -> bool:
+    """Whether the known-association pass is a baseline to judge against: its graph finished
+    and mapped every landmark where it is (no duplicate, no spurious landmark).  A graph that
+    lost its way with known association says nothing about what the association costs."""
+    if known is None or "error" in known.values["graph"]:
+        return False
+    g = known.values["graph"]
+    return bool(g["duplicates"] == 0 and g["spurious"] == 0)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -245,8 +256,11 @@ def main(argv: list[str] | None = None) -> int:
             for k, v in marks_u.items():
                 passed_u[k] = passed_u.get(k, 0) + int(v)
             verdict = " ".join(f"{k}:{'pass' if v else 'FAIL'}" for k, v in marks_u.items())
-            if known is not None and "error" not in known.values["graph"]:
+            if baseline_ok(known):
+                assert known is not None
                 verdict += f" (graph ATE / known {g['ate'] / known.values['graph']['ate']:.2f})"
+            else:
+                verdict += " (ate_known not judged: the known-association graph failed)"
         print(
             f"{row.world:<14}{row.seed:>5} {row.label:<7}"
             f"{_fmt(e['ate']):>9}{_fmt(g['ate']):>10}{_fmt(g['online_ate']):>9}"

@@ -5,7 +5,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
-from twinslam.frontend.checks import require_choice, require_nonnegative, require_positive
+from twinslam.frontend.checks import (
+    require_choice,
+    require_fraction,
+    require_nonnegative,
+    require_positive,
+)
 from twinslam.frontend.consistency import ConsistencyConfig
 from twinslam.frontend.errors import ConfigError
 
@@ -21,6 +26,13 @@ class GraphConfig:
     - ``relinearize_threshold`` / ``relinearize_skip``: iSAM2's relinearisation (a variable whose
       linear delta exceeds the threshold is relinearised, checked every ``skip`` updates: the
       "fluid relinearization" of Kaess et al., "iSAM2", IJRR 2012).
+    - ``extra_updates`` / ``extra_updates_confidence``: iSAM2 takes one Gauss-Newton step per
+      update.  Where the new factors' error after it is still beyond the
+      ``extra_updates_confidence`` quantile of chi-square with their dimension (a loop closure
+      after drift, whose linearisation point lies far from the solution), up to
+      ``extra_updates`` more iSAM2 updates relinearise every variable
+      (``ISAM2UpdateParams.force_relinearize``) while that error keeps falling by more than
+      0.1 %: the extra iterations Kaess et al. (IJRR 2012) leave to the caller.  0: off.
     - ``candidate_gate_m`` / ``candidate_sigmas``: Euclidean pre-gate of the association
       belief (:mod:`twinslam.graph.belief`): a landmark is a candidate within
       ``candidate_gate_m`` plus ``candidate_sigmas`` times the pose's position and heading
@@ -68,6 +80,8 @@ class GraphConfig:
     keyframe_angle_rad: float = 0.2
     relinearize_threshold: float = 0.01
     relinearize_skip: int = 10
+    extra_updates: int = 5
+    extra_updates_confidence: float = 0.999
     candidate_gate_m: float = 2.0
     candidate_sigmas: float = 10.0
     robust_kernel: RobustKernel = "none"
@@ -103,6 +117,20 @@ class GraphConfig:
         ):
             if not (isinstance(count, int) and not isinstance(count, bool) and count >= 1):
                 raise ConfigError(f"GraphConfig.{name} must be an integer >= 1, got {count!r}")
+        if not (
+            isinstance(self.extra_updates, int)
+            and not isinstance(self.extra_updates, bool)
+            and self.extra_updates >= 0
+        ):
+            raise ConfigError(
+                f"GraphConfig.extra_updates must be an integer >= 0, got {self.extra_updates!r}"
+            )
+        require_fraction("GraphConfig", extra_updates_confidence=self.extra_updates_confidence)
+        if self.extra_updates_confidence >= 1.0:
+            raise ConfigError(
+                "GraphConfig.extra_updates_confidence must be below 1, "
+                f"got {self.extra_updates_confidence!r}"
+            )
         require_nonnegative(
             "GraphConfig",
             batch_relative_error_tol=self.batch_relative_error_tol,

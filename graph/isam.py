@@ -14,6 +14,7 @@ import logging
 from collections.abc import Mapping
 
 import gtsam
+from scipy.stats import chi2
 
 from twinslam.graph.batch import lm_params
 from twinslam.graph.config import GraphConfig
@@ -43,6 +44,8 @@ class KeptIsam2:
         self.graph = gtsam.NonlinearFactorGraph()
         self.seeds = gtsam.Values()
         self.solves = 0
+        #: the extra updates :meth:`_converge` made (``GraphConfig.extra_updates``)
+        self.extra_updates = 0
 
     def update(
         self,
@@ -57,6 +60,8 @@ class KeptIsam2:
         try:
             self.isam.update(graph, values)
             self.solves += 1
+            if self._config.extra_updates > 0 and graph.size() > 0:
+                self._converge(graph)
         except RuntimeError as exc:
             message = describe_gtsam_error(exc, landmark_ids)
             log.warning("iSAM2 update failed (%s); rebuilding from the kept graph", message)
@@ -71,6 +76,36 @@ class KeptIsam2:
                 f"GTSAM rejected the update ({message}); the new factors were dropped and the "
                 "graph is as before"
             ) from exc
+
+    def _converge(self, graph: gtsam.NonlinearFactorGraph) -> None:
+        """More iSAM2 updates, each relinearising every variable, while the new factors'
+        error is beyond its chi-square bound and falling (``GraphConfig.extra_updates``)."""
+        dim = sum(graph.at(i).dim() for i in range(graph.size()))
+        limit = 0.5 * float(chi2.ppf(self._config.extra_updates_confidence, dim))
+        error = graph.error(self._estimate_of(graph))
+        for _ in range(self._config.extra_updates):
+            if error <= limit:
+                return
+            params = gtsam.ISAM2UpdateParams()
+            params.force_relinearize = True
+            self.isam.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), params)
+            self.extra_updates += 1
+            after = graph.error(self._estimate_of(graph))
+            if after > error * (1.0 - 1e-3):
+                return
+            error = after
+
+    def _estimate_of(self, graph: gtsam.NonlinearFactorGraph) -> gtsam.Values:
+        """iSAM2's estimate of the variables of ``graph`` only (poses ``x``, points ``l``)."""
+        out = gtsam.Values()
+        for key in graph.keyVector():
+            if out.exists(key):
+                continue
+            if gtsam.Symbol(key).chr() == ord("x"):
+                out.insert(key, self.isam.calculateEstimatePose2(key))
+            else:
+                out.insert(key, self.isam.calculateEstimatePoint2(key))
+        return out
 
     def keep(self, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> None:
         self.graph.push_back(graph)

@@ -373,11 +373,13 @@ class GraphSlam:
         return self._residuals.record()
 
     def diagnostics(self) -> dict[str, float]:
-        """The association policy's own counts (e.g. the joint searches cut short) and the
-        merges of duplicate landmarks (:func:`merge_diagnostics`)."""
+        """The association policy's own counts (e.g. the joint searches cut short), the
+        merges of duplicate landmarks (:func:`merge_diagnostics`) and iSAM2's extra updates
+        (``GraphConfig.extra_updates``)."""
         merger = self._vars.merger
         merges = merge_diagnostics(merger.merges) if merger is not None else {}
-        return {**diagnostics_of(self._policy), **merges}
+        extra = {"isam_extra_updates": float(self._vars.kept.extra_updates)}
+        return {**diagnostics_of(self._policy), **merges, **extra}
 
     @property
     def landmark_count(self) -> int:
