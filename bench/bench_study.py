@@ -10,8 +10,21 @@ figures) three ways:
   overhead of the study machinery is ``(study_1 - plain) / N`` against ``plain / N``;
 - ``study, 2 workers``: the same on two worker processes: the speed-up is ``plain / study_2``.
 
-The three are run in this order in one invocation, so that they see the same machine; on a
-machine shared with other work the figures are only as steady as its load.  Usage::
+The three are run in this order in one invocation, so that they see the same machine.  Beside
+the wall time, each line has two CPU times per run, which a machine shared with other work
+inflates far less than the wall time:
+
+- ``run CPU``: the CPU time of the runs themselves (the plain loop's process, which runs them
+  in one thread; in a study the thread of the worker that ran each run,
+  :attr:`RunOutcome.cpu_s <twinslam.compare.study.worker.RunOutcome>`): whether the same run
+  costs more inside a worker;
+- ``all CPU``: every process of the line: this one (in a study also the client, the scheduler
+  and the nannies) and its finished child processes (the workers, counted when they exit):
+  what the machinery costs the machine as a whole.
+
+The load average (1 minute) at the start and end of each line tells a loaded machine: on two
+cores, a load above 2 means the runs waited for a core and the wall times say more about the
+other work than about the study.  Usage::
 
     python bench/bench_study.py [--runs 40] [--world basic] [--duration S]
 """
@@ -20,8 +33,11 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import tempfile
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -48,8 +64,44 @@ def _study(runs: int, world: str, duration_s: float | None) -> Any:
     )
 
 
-def _line(what: str, seconds: float, n: int) -> None:
-    print(f"{what + ':':30s}{seconds:8.1f} s  ({seconds / n:.2f} s per run)")
+@dataclass(frozen=True)
+class Measured:
+    """One line of the bench: wall time, run CPU and all CPU [s], 1-minute load at both ends."""
+
+    wall_s: float
+    run_cpu_s: float
+    all_cpu_s: float
+    load_start: float
+    load_end: float
+
+
+def _children_cpu_s() -> float:
+    """User + system CPU time of this process's finished (and waited-for) descendants."""
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def _measure(work: Callable[[], float | None]) -> Measured:
+    """Run ``work``, which returns its runs' CPU time, or None when they ran in this process."""
+    load = os.getloadavg()[0]
+    start, cpu, children = time.perf_counter(), time.process_time(), _children_cpu_s()
+    run_cpu = work()
+    wall = time.perf_counter() - start
+    own = time.process_time() - cpu
+    all_cpu = own + _children_cpu_s() - children
+    return Measured(wall, own if run_cpu is None else run_cpu, all_cpu, load, os.getloadavg()[0])
+
+
+def _print_line(what: str, m: Measured, n: int) -> None:
+    print(
+        f"{what:26s}{m.wall_s / n:8.2f}{m.run_cpu_s / n:10.2f}{m.all_cpu_s / n:10.2f}"
+        f"{m.wall_s:9.1f}   {m.load_start:4.1f} -> {m.load_end:4.1f}",
+        flush=True,
+    )
+
+
+def _percent(a: float, b: float) -> str:
+    return f"{100 * (a - b) / b:+.1f} %"
 
 
 def main() -> None:
@@ -62,28 +114,41 @@ def main() -> None:
     study = _study(a.runs, a.world, a.duration)
     n = len(study)
     print(f"{n} runs of {a.world} (lidar, mahalanobis, odometry + ekf + graph, no figures)")
+    print(f"{'':26s}{'wall':>8s}{'run CPU':>10s}{'all CPU':>10s}{'wall':>9s}   load average")
+    print(f"{'':26s}{'[s/run]':>8s}{'[s/run]':>10s}{'[s/run]':>10s}{'[s]':>9s}   start -> end")
     with tempfile.TemporaryDirectory(prefix="bench_study.") as tmp:
         root = Path(tmp)
-        start = time.perf_counter()
-        for spec in study.runs:
-            execute(spec.config(), root / "plain" / spec.id, progress=False, figures=False)
-        plain = time.perf_counter() - start
-        _line("plain serial loop of execute", plain, n)
 
-        one = run_study(study, root / "one", workers=1, progress=False, report=False)
-        assert one.failed == 0, "a run failed"
-        _line("study, 1 worker", one.wall_s, n)
-        two = run_study(study, root / "two", workers=2, progress=False, report=False)
-        assert two.failed == 0, "a run failed"
-        _line("study, 2 workers", two.wall_s, n)
-    overhead = (one.wall_s - plain) / n
+        def plain_loop() -> None:
+            for spec in study.runs:
+                execute(spec.config(), root / "plain" / spec.id, progress=False, figures=False)
+
+        def on_cluster(workers: int) -> Callable[[], float]:
+            def work() -> float:
+                r = run_study(
+                    study, root / str(workers), workers=workers, progress=False, report=False
+                )
+                assert r.failed == 0, "a run failed"
+                return r.run_cpu_s
+
+            return work
+
+        plain = _measure(plain_loop)
+        _print_line("plain serial loop", plain, n)
+        one = _measure(on_cluster(1))
+        _print_line("study, 1 worker", one, n)
+        two = _measure(on_cluster(2))
+        _print_line("study, 2 workers", two, n)
     print(
-        f"per-run overhead of the study machinery: {overhead:+.3f} s = "
-        f"{100 * overhead / (plain / n):+.1f} % of a plain run (target < 5 %)"
+        f"per-run overhead of the study machinery (1 worker against the plain loop; target "
+        f"< 5 %): wall {(one.wall_s - plain.wall_s) / n:+.3f} s = "
+        f"{_percent(one.wall_s, plain.wall_s)}, run CPU {_percent(one.run_cpu_s, plain.run_cpu_s)}"
+        f", all CPU {_percent(one.all_cpu_s, plain.all_cpu_s)}"
     )
     print(
-        f"speed-up of 2 workers: {plain / two.wall_s:.2f}x over the plain serial loop, "
-        f"{one.wall_s / two.wall_s:.2f}x over 1 worker (target >= 1.8x)"
+        f"speed-up of 2 workers (target >= 1.8x): {plain.wall_s / two.wall_s:.2f}x over the "
+        f"plain serial loop, {one.wall_s / two.wall_s:.2f}x over 1 worker; all CPU of 2 workers "
+        f"{_percent(two.all_cpu_s, plain.all_cpu_s)} against the plain loop"
     )
 
 

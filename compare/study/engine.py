@@ -50,6 +50,21 @@ log = logging.getLogger(__name__)
 
 STUDY_MARKER = "study.yaml"
 
+#: Dask settings of the study's LocalCluster.  A run is one long pure-Python task, and every
+#: wake-up of a worker's event loop takes the GIL from it; Dask's defaults suit many short
+#: tasks watched on a dashboard.  ``dask worker`` on other machines takes the same settings as
+#: environment variables (``DASK_DISTRIBUTED__ADMIN__TICK__INTERVAL=1s`` and so on).
+QUIET_CLUSTER: dict[str, Any] = {
+    # the statistical profiler samples the running task's stack every 10 ms
+    "distributed.worker.profile.enabled": False,
+    # every server (scheduler, nanny, worker) wakes every 20 ms to measure its loop's latency;
+    # the warning about an unresponsive loop (after 3 s) still works with one tick a second
+    "distributed.admin.tick.interval": "1s",
+    # the worker's spill/pause and the nanny's terminate checks read the process's memory
+    # every 100 ms; a run's memory grows over seconds, not milliseconds
+    "distributed.worker.memory.monitor-interval": "1s",
+}
+
 
 @dataclass(frozen=True)
 class StudyResult:
@@ -63,6 +78,8 @@ class StudyResult:
     table: Path
     report: Path | None
     wall_s: float
+    run_cpu_s: float
+    """CPU time of the runs done now, summed over the threads that ran them (RunOutcome.cpu_s)."""
 
 
 def check_study_folder(out: Path, *, resume: bool) -> None:
@@ -103,9 +120,7 @@ def connect(scheduler: str | None = None, workers: int | None = None) -> Iterato
         raise StudyError(f"--workers must be at least 1, got {n}")
     import dask
 
-    # the workers' statistical profiler samples the running task's stack every 10 ms, which
-    # costs a run of pure-Python filtering time for a dashboard nobody looks at here
-    with dask.config.set({"distributed.worker.profile.enabled": False}):
+    with dask.config.set(QUIET_CLUSTER):
         cluster = LocalCluster(
             n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0"
         )
@@ -143,10 +158,12 @@ def run_study(
     if skipped:
         log.info("%d of %d runs finished before: skipped", skipped, len(study.runs))
     counts = [0, 0]
+    run_cpu_s = 0.0
     if todo:
         with connect(scheduler, workers) as client, _progress(len(todo), progress) as tick:
             for outcome in _submit(client, todo, out, study.figures):
                 counts[0 if outcome.ok else 1] += 1
+                run_cpu_s += outcome.cpu_s
                 tick(outcome)
     table = write_table(study, out)
     page = None
@@ -155,14 +172,15 @@ def run_study(
 
         page = write_report(study, out)
     return StudyResult(
-        out,
-        len(study.runs),
-        skipped,
-        counts[0],
-        counts[1],
-        table,
-        page,
-        time.perf_counter() - start,
+        folder=out,
+        total=len(study.runs),
+        skipped=skipped,
+        finished=counts[0],
+        failed=counts[1],
+        table=table,
+        report=page,
+        wall_s=time.perf_counter() - start,
+        run_cpu_s=run_cpu_s,
     )
 
 
@@ -188,7 +206,7 @@ def _submit(client: Any, todo: Sequence[RunSpec], out: Path, figures: bool) -> I
                 spec = by_key[future.key]
                 message = f"{type(exc).__name__}: {exc}".splitlines()[0]
                 record_failure(out, spec, message)
-                outcome = RunOutcome(spec.id, False, message, 0.0)
+                outcome = RunOutcome(spec.id, False, message, 0.0, 0.0)
             yield outcome
     finally:
         client.cancel(futures)
@@ -216,7 +234,9 @@ def _progress(total: int, show: bool | None) -> Iterator[Callable[[RunOutcome], 
         def tick_log(outcome: RunOutcome) -> None:
             failed[0] += not outcome.ok
             state = "finished" if outcome.ok else f"failed: {outcome.error}"
-            log.info("run %s %s (%.1f s)", outcome.id, state, outcome.wall_s)
+            log.info(
+                "run %s %s (%.1f s, CPU %.1f s)", outcome.id, state, outcome.wall_s, outcome.cpu_s
+            )
 
         yield tick_log
         return
@@ -245,4 +265,11 @@ def _remove_partials(runs: Path) -> None:
         shutil.rmtree(p, ignore_errors=True)
 
 
-__all__ = ["STUDY_MARKER", "StudyResult", "check_study_folder", "connect", "run_study"]
+__all__ = [
+    "QUIET_CLUSTER",
+    "STUDY_MARKER",
+    "StudyResult",
+    "check_study_folder",
+    "connect",
+    "run_study",
+]

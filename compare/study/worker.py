@@ -36,12 +36,15 @@ RESULT_MARKER = "metrics.json"
 
 @dataclass(frozen=True)
 class RunOutcome:
-    """What a worker sends back: the run's id, whether it finished, its error, wall time."""
+    """What a worker sends back: the run's id, whether it finished, its error, its wall time
+    and the CPU time of the thread that ran it (user + system, ``time.thread_time``: unlike the
+    wall time it does not count the time the run waited for a core on a busy machine)."""
 
     id: str
     ok: bool
     error: str | None
     wall_s: float
+    cpu_s: float
 
 
 def finished(study_dir: Path, run_id: str) -> bool:
@@ -60,6 +63,7 @@ def run_one(spec: RunSpec, study_dir: str, figures: bool = False) -> RunOutcome:
 
     root = Path(study_dir)
     start = time.perf_counter()
+    cpu = time.thread_time()
     try:
         config = spec.config()
         execute(
@@ -70,13 +74,13 @@ def run_one(spec: RunSpec, study_dir: str, figures: bool = False) -> RunOutcome:
             extra=write_series,
         )
     except Exception as exc:
-        wall = time.perf_counter() - start
+        wall, cpu = time.perf_counter() - start, time.thread_time() - cpu
         message = f"{type(exc).__name__}: {exc}".splitlines()[0]
         record_failure(root, spec, message, traceback.format_exc(limit=8))
         log.warning("run %s failed: %s", spec.id, message)
-        return RunOutcome(spec.id, False, message, wall)
+        return RunOutcome(spec.id, False, message, wall, cpu)
     failure_path(root, spec.id).unlink(missing_ok=True)
-    return RunOutcome(spec.id, True, None, time.perf_counter() - start)
+    return RunOutcome(spec.id, True, None, time.perf_counter() - start, time.thread_time() - cpu)
 
 
 def record_failure(root: Path, spec: RunSpec, message: str, trace: str = "") -> Path:
