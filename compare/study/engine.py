@@ -249,7 +249,10 @@ def _progress(total: int, show: bool | None) -> Iterator[Callable[[RunOutcome], 
         TextColumn("ETA"),
         TimeRemainingColumn(),
     )
-    with Progress(*columns, console=console) as bar:
+    # rich redraws 10 times a second by default, a few per cent of a core that the main process
+    # (client, scheduler, nannies) takes from the workers; the elapsed time and ETA are shown in
+    # whole seconds
+    with Progress(*columns, console=console, refresh_per_second=1) as bar:
         task = bar.add_task("runs", total=total, failed=0)
 
         def tick(outcome: RunOutcome) -> None:
