@@ -19,6 +19,7 @@ import yaml
 
 from twinslam.compare.cli import main
 from twinslam.compare.study import StudyError, load_study, run_study, study_from_mapping
+from twinslam.compare.study.engine import connect
 from twinslam.compare.study.series import read_series
 from twinslam.compare.study.table import read_table, without_runtime
 
@@ -65,6 +66,8 @@ def study_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     )
     result = run_study(study, out, workers=2, progress=False)
     assert (result.total, result.skipped, result.finished, result.failed) == (6, 0, 4, 2)
+    # the runs' CPU time, one thread on each of two workers, cannot exceed twice the wall time
+    assert 0 < result.run_cpu_s <= 2 * result.wall_s
     return out
 
 
@@ -127,6 +130,28 @@ def test_resume_skips_finished_runs_and_retries_failed_ones(study_dir: Path) -> 
     again = run_study(study, study_dir, workers=1, resume=True, progress=False)
     assert (again.skipped, again.finished, again.failed) == (4, 0, 2)
     assert marker.stat().st_mtime_ns == before
+
+
+def test_the_local_cluster_wakes_once_a_second_in_every_process() -> None:
+    """QUIET_CLUSTER reaches the scheduler, the nannies and the spawned worker processes: their
+    loops tick and check memory once a second, and the workers run no profiler."""
+    # lambdas travel by value: the worker need not import this module (and twinslam) to run them
+    with connect(workers=1) as client:
+        workers = client.run(
+            lambda dask_worker: (
+                dask_worker._tick_interval,
+                dask_worker.periodic_callbacks["memory_monitor"].callback_time,
+                "profile" in dask_worker.periodic_callbacks,
+            )
+        )
+        nannies = client.run(
+            lambda dask_worker: dask_worker.periodic_callbacks["memory_monitor"].callback_time,
+            nanny=True,
+        )
+        scheduler = client.run_on_scheduler(lambda dask_scheduler: dask_scheduler._tick_interval)
+    assert list(workers.values()) == [(1.0, 1000.0, False)]  # seconds, milliseconds
+    assert list(nannies.values()) == [1000.0]
+    assert scheduler == 1.0
 
 
 def test_report_states_consistency_per_estimator(study_dir: Path) -> None:
