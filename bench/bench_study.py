@@ -22,9 +22,10 @@ inflates far less than the wall time:
   and the nannies) and its finished child processes (the workers, counted when they exit):
   what the machinery costs the machine as a whole.
 
-The load average (1 minute) at the start and end of each line tells a loaded machine: on two
-cores, a load above 2 means the runs waited for a core and the wall times say more about the
-other work than about the study.  Usage::
+``cores`` is all CPU over wall: the cores the line had on average (at most 1 for the plain
+loop, 2 for two workers on two cores).  The load average (1 minute) at the start and end of each
+line tells a loaded machine: on two cores, a load above 2 means the runs waited for a core, and
+the wall times then say more about the other work than about the study.  Usage::
 
     python bench/bench_study.py [--runs 40] [--world basic] [--duration S]
 """
@@ -95,7 +96,7 @@ def _measure(work: Callable[[], float | None]) -> Measured:
 def _print_line(what: str, m: Measured, n: int) -> None:
     print(
         f"{what:26s}{m.wall_s / n:8.2f}{m.run_cpu_s / n:10.2f}{m.all_cpu_s / n:10.2f}"
-        f"{m.wall_s:9.1f}   {m.load_start:4.1f} -> {m.load_end:4.1f}",
+        f"{m.wall_s:9.1f}{m.all_cpu_s / m.wall_s:7.2f}   {m.load_start:4.1f} -> {m.load_end:4.1f}",
         flush=True,
     )
 
@@ -114,8 +115,14 @@ def main() -> None:
     study = _study(a.runs, a.world, a.duration)
     n = len(study)
     print(f"{n} runs of {a.world} (lidar, mahalanobis, odometry + ekf + graph, no figures)")
-    print(f"{'':26s}{'wall':>8s}{'run CPU':>10s}{'all CPU':>10s}{'wall':>9s}   load average")
-    print(f"{'':26s}{'[s/run]':>8s}{'[s/run]':>10s}{'[s/run]':>10s}{'[s]':>9s}   start -> end")
+    print(
+        f"{'':26s}{'wall':>8s}{'run CPU':>10s}{'all CPU':>10s}{'wall':>9s}{'cores':>7s}"
+        "   load average"
+    )
+    print(
+        f"{'':26s}{'[s/run]':>8s}{'[s/run]':>10s}{'[s/run]':>10s}{'[s]':>9s}{'':7s}"
+        "   start -> end"
+    )
     with tempfile.TemporaryDirectory(prefix="bench_study.") as tmp:
         root = Path(tmp)
 
