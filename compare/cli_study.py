@@ -98,7 +98,8 @@ def command(a: argparse.Namespace) -> int:
             signal.signal(signal.SIGTERM, previous)
     print(
         f"study {study.name}: {result.total} runs, {result.skipped} finished before, "
-        f"{result.finished} finished now, {result.failed} failed ({result.wall_s:.1f} s)"
+        f"{result.finished} finished now, {result.failed} failed ({result.wall_s:.1f} s; "
+        f"CPU of the runs {result.run_cpu_s:.1f} s)"
     )
     print(f"table: {result.table}")
     if result.report is not None:
