@@ -22,12 +22,20 @@ inflates far less than the wall time:
   and the nannies) and its finished child processes (the workers, counted when they exit):
   what the machinery costs the machine as a whole.
 
+``--settings`` measures instead what the Dask settings of the study's LocalCluster
+(:data:`twinslam.compare.study.engine.QUIET_CLUSTER`) save: the same N runs as a study on a
+1-worker LocalCluster started with Dask's defaults (the profiler off) and with the study's
+settings, alternately, ``--repeat`` times each, through the cluster's scheduler address; printed
+per run is the CPU time of the machinery, all CPU minus run CPU (the worker's and the
+scheduler's event loops, the cluster's start and stop, the table).
+
 ``cores`` is all CPU over wall: the cores the line had on average (at most 1 for the plain
 loop, 2 for two workers on two cores).  The load average (1 minute) at the start and end of each
 line tells a loaded machine: on two cores, a load above 2 means the runs waited for a core, and
 the wall times then say more about the other work than about the study.  Usage::
 
     python bench/bench_study.py [--runs 40] [--world basic] [--duration S]
+    python bench/bench_study.py --settings [--repeat 2] [--runs 8] [--duration 25]
 """
 
 from __future__ import annotations
@@ -39,11 +47,16 @@ import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 from twinslam.compare.results import execute
 from twinslam.compare.study import run_study, study_from_mapping
+from twinslam.compare.study.engine import QUIET_CLUSTER
+
+#: Dask's own settings but for the profiler, which the study turned off first
+DASK_DEFAULTS: dict[str, Any] = {"distributed.worker.profile.enabled": False}
 
 
 def _study(runs: int, world: str, duration_s: float | None) -> Any:
@@ -105,16 +118,57 @@ def _percent(a: float, b: float) -> str:
     return f"{100 * (a - b) / b:+.1f} %"
 
 
+def _with_settings(study: Any, out: Path, settings: dict[str, Any]) -> float:
+    """The study on a 1-worker LocalCluster started with ``settings``; its runs' CPU time."""
+    import dask
+    from distributed import LocalCluster
+
+    with dask.config.set(settings):
+        cluster = LocalCluster(
+            n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0"
+        )
+    try:
+        r = run_study(study, out, scheduler=cluster.scheduler_address, progress=False, report=False)
+    finally:
+        cluster.close()
+    assert r.failed == 0, "a run failed"
+    return r.run_cpu_s
+
+
+def _compare_settings(study: Any, repeat: int) -> None:
+    n = len(study)
+    print(f"machinery CPU = all CPU - run CPU, 1 worker; {repeat} x each, alternately")
+    with tempfile.TemporaryDirectory(prefix="bench_study.") as tmp:
+        for i in range(repeat):
+            for name, settings in (("Dask defaults", DASK_DEFAULTS), ("study", QUIET_CLUSTER)):
+                out = Path(tmp) / f"{i}-{len(settings)}"
+                m = _measure(partial(_with_settings, study, out, settings))
+                machinery = (m.all_cpu_s - m.run_cpu_s) / n
+                print(
+                    f"{name + ' settings:':24s} machinery CPU {machinery:6.3f} s per run, "
+                    f"run CPU {m.run_cpu_s / n:6.2f} s per run, wall {m.wall_s:6.1f} s,"
+                    f" load {m.load_start:.1f} -> {m.load_end:.1f}",
+                    flush=True,
+                )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=40)
     parser.add_argument("--world", default="basic")
     parser.add_argument("--duration", type=float, default=None, help="seconds of each run")
+    parser.add_argument(
+        "--settings", action="store_true", help="Dask's default settings against the study's"
+    )
+    parser.add_argument("--repeat", type=int, default=2, help="with --settings: times each")
     a = parser.parse_args()
     os.environ.setdefault("DASK_LOGGING__DISTRIBUTED", "warning")
     study = _study(a.runs, a.world, a.duration)
     n = len(study)
     print(f"{n} runs of {a.world} (lidar, mahalanobis, odometry + ekf + graph, no figures)")
+    if a.settings:
+        _compare_settings(study, a.repeat)
+        return
     print(
         f"{'':26s}{'wall':>8s}{'run CPU':>10s}{'all CPU':>10s}{'wall':>9s}{'cores':>7s}"
         "   load average"
