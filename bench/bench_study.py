@@ -10,23 +10,53 @@ figures) three ways:
   overhead of the study machinery is ``(study_1 - plain) / N`` against ``plain / N``;
 - ``study, 2 workers``: the same on two worker processes: the speed-up is ``plain / study_2``.
 
-The three are run in this order in one invocation, so that they see the same machine; on a
-machine shared with other work the figures are only as steady as its load.  Usage::
+The three are run in this order in one invocation, so that they see the same machine.  Beside
+the wall time, each line has two CPU times per run, which a machine shared with other work
+inflates far less than the wall time:
+
+- ``run CPU``: the CPU time of the runs themselves (the plain loop's process, which runs them
+  in one thread; in a study the thread of the worker that ran each run,
+  :attr:`RunOutcome.cpu_s <twinslam.compare.study.worker.RunOutcome>`): whether the same run
+  costs more inside a worker;
+- ``all CPU``: every process of the line: this one (in a study also the client, the scheduler
+  and the nannies) and its finished child processes (the workers, counted when they exit):
+  what the machinery costs the machine as a whole.
+
+``--settings`` measures instead what the Dask settings of the study's LocalCluster
+(:data:`twinslam.compare.study.engine.QUIET_CLUSTER`) save: the same N runs as a study on a
+1-worker LocalCluster started with Dask's defaults (the profiler off) and with the study's
+settings, alternately, ``--repeat`` times each, through the cluster's scheduler address; printed
+per run is the CPU time of the machinery, all CPU minus run CPU (the worker's and the
+scheduler's event loops, the cluster's start and stop, the table).
+
+``cores`` is all CPU over wall: the cores the line had on average (at most 1 for the plain
+loop, 2 for two workers on two cores).  The load average (1 minute) at the start and end of each
+line tells a loaded machine: on two cores, a load above 2 means the runs waited for a core, and
+the wall times then say more about the other work than about the study.  Usage::
 
     python bench/bench_study.py [--runs 40] [--world basic] [--duration S]
+    python bench/bench_study.py --settings [--repeat 2] [--runs 8] [--duration 25]
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import resource
 import tempfile
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 from twinslam.compare.results import execute
 from twinslam.compare.study import run_study, study_from_mapping
+from twinslam.compare.study.engine import QUIET_CLUSTER
+
+#: Dask's own settings but for the profiler, which the study turned off first
+DASK_DEFAULTS: dict[str, Any] = {"distributed.worker.profile.enabled": False}
 
 
 def _study(runs: int, world: str, duration_s: float | None) -> Any:
@@ -48,8 +78,78 @@ def _study(runs: int, world: str, duration_s: float | None) -> Any:
     )
 
 
-def _line(what: str, seconds: float, n: int) -> None:
-    print(f"{what + ':':30s}{seconds:8.1f} s  ({seconds / n:.2f} s per run)")
+@dataclass(frozen=True)
+class Measured:
+    """One line of the bench: wall time, run CPU and all CPU [s], 1-minute load at both ends."""
+
+    wall_s: float
+    run_cpu_s: float
+    all_cpu_s: float
+    load_start: float
+    load_end: float
+
+
+def _children_cpu_s() -> float:
+    """User + system CPU time of this process's finished (and waited-for) descendants."""
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def _measure(work: Callable[[], float | None]) -> Measured:
+    """Run ``work``, which returns its runs' CPU time, or None when they ran in this process."""
+    load = os.getloadavg()[0]
+    start, cpu, children = time.perf_counter(), time.process_time(), _children_cpu_s()
+    run_cpu = work()
+    wall = time.perf_counter() - start
+    own = time.process_time() - cpu
+    all_cpu = own + _children_cpu_s() - children
+    return Measured(wall, own if run_cpu is None else run_cpu, all_cpu, load, os.getloadavg()[0])
+
+
+def _print_line(what: str, m: Measured, n: int) -> None:
+    print(
+        f"{what:26s}{m.wall_s / n:8.2f}{m.run_cpu_s / n:10.2f}{m.all_cpu_s / n:10.2f}"
+        f"{m.wall_s:9.1f}{m.all_cpu_s / m.wall_s:7.2f}   {m.load_start:4.1f} -> {m.load_end:4.1f}",
+        flush=True,
+    )
+
+
+def _percent(a: float, b: float) -> str:
+    return f"{100 * (a - b) / b:+.1f} %"
+
+
+def _with_settings(study: Any, out: Path, settings: dict[str, Any]) -> float:
+    """The study on a 1-worker LocalCluster started with ``settings``; its runs' CPU time."""
+    import dask
+    from distributed import LocalCluster
+
+    with dask.config.set(settings):
+        cluster = LocalCluster(
+            n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0"
+        )
+    try:
+        r = run_study(study, out, scheduler=cluster.scheduler_address, progress=False, report=False)
+    finally:
+        cluster.close()
+    assert r.failed == 0, "a run failed"
+    return r.run_cpu_s
+
+
+def _compare_settings(study: Any, repeat: int) -> None:
+    n = len(study)
+    print(f"machinery CPU = all CPU - run CPU, 1 worker; {repeat} x each, alternately")
+    with tempfile.TemporaryDirectory(prefix="bench_study.") as tmp:
+        for i in range(repeat):
+            for name, settings in (("Dask defaults", DASK_DEFAULTS), ("study", QUIET_CLUSTER)):
+                out = Path(tmp) / f"{i}-{len(settings)}"
+                m = _measure(partial(_with_settings, study, out, settings))
+                machinery = (m.all_cpu_s - m.run_cpu_s) / n
+                print(
+                    f"{name + ' settings:':24s} machinery CPU {machinery:6.3f} s per run, "
+                    f"run CPU {m.run_cpu_s / n:6.2f} s per run, wall {m.wall_s:6.1f} s,"
+                    f" load {m.load_start:.1f} -> {m.load_end:.1f}",
+                    flush=True,
+                )
 
 
 def main() -> None:
@@ -57,33 +157,59 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=40)
     parser.add_argument("--world", default="basic")
     parser.add_argument("--duration", type=float, default=None, help="seconds of each run")
+    parser.add_argument(
+        "--settings", action="store_true", help="Dask's default settings against the study's"
+    )
+    parser.add_argument("--repeat", type=int, default=2, help="with --settings: times each")
     a = parser.parse_args()
     os.environ.setdefault("DASK_LOGGING__DISTRIBUTED", "warning")
     study = _study(a.runs, a.world, a.duration)
     n = len(study)
     print(f"{n} runs of {a.world} (lidar, mahalanobis, odometry + ekf + graph, no figures)")
-    with tempfile.TemporaryDirectory(prefix="bench_study.") as tmp:
-        root = Path(tmp)
-        start = time.perf_counter()
-        for spec in study.runs:
-            execute(spec.config(), root / "plain" / spec.id, progress=False, figures=False)
-        plain = time.perf_counter() - start
-        _line("plain serial loop of execute", plain, n)
-
-        one = run_study(study, root / "one", workers=1, progress=False, report=False)
-        assert one.failed == 0, "a run failed"
-        _line("study, 1 worker", one.wall_s, n)
-        two = run_study(study, root / "two", workers=2, progress=False, report=False)
-        assert two.failed == 0, "a run failed"
-        _line("study, 2 workers", two.wall_s, n)
-    overhead = (one.wall_s - plain) / n
+    if a.settings:
+        _compare_settings(study, a.repeat)
+        return
     print(
-        f"per-run overhead of the study machinery: {overhead:+.3f} s = "
-        f"{100 * overhead / (plain / n):+.1f} % of a plain run (target < 5 %)"
+        f"{'':26s}{'wall':>8s}{'run CPU':>10s}{'all CPU':>10s}{'wall':>9s}{'cores':>7s}"
+        "   load average"
     )
     print(
-        f"speed-up of 2 workers: {plain / two.wall_s:.2f}x over the plain serial loop, "
-        f"{one.wall_s / two.wall_s:.2f}x over 1 worker (target >= 1.8x)"
+        f"{'':26s}{'[s/run]':>8s}{'[s/run]':>10s}{'[s/run]':>10s}{'[s]':>9s}{'':7s}"
+        "   start -> end"
+    )
+    with tempfile.TemporaryDirectory(prefix="bench_study.") as tmp:
+        root = Path(tmp)
+
+        def plain_loop() -> None:
+            for spec in study.runs:
+                execute(spec.config(), root / "plain" / spec.id, progress=False, figures=False)
+
+        def on_cluster(workers: int) -> Callable[[], float]:
+            def work() -> float:
+                r = run_study(
+                    study, root / str(workers), workers=workers, progress=False, report=False
+                )
+                assert r.failed == 0, "a run failed"
+                return r.run_cpu_s
+
+            return work
+
+        plain = _measure(plain_loop)
+        _print_line("plain serial loop", plain, n)
+        one = _measure(on_cluster(1))
+        _print_line("study, 1 worker", one, n)
+        two = _measure(on_cluster(2))
+        _print_line("study, 2 workers", two, n)
+    print(
+        f"per-run overhead of the study machinery (1 worker against the plain loop; target "
+        f"< 5 %): wall {(one.wall_s - plain.wall_s) / n:+.3f} s = "
+        f"{_percent(one.wall_s, plain.wall_s)}, run CPU {_percent(one.run_cpu_s, plain.run_cpu_s)}"
+        f", all CPU {_percent(one.all_cpu_s, plain.all_cpu_s)}"
+    )
+    print(
+        f"speed-up of 2 workers (target >= 1.8x): {plain.wall_s / two.wall_s:.2f}x over the "
+        f"plain serial loop, {one.wall_s / two.wall_s:.2f}x over 1 worker; all CPU of 2 workers "
+        f"{_percent(two.all_cpu_s, plain.all_cpu_s)} against the plain loop"
     )
 
 
