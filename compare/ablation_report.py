@@ -30,7 +30,7 @@ from scipy.stats import chi2
 
 from twinslam.compare.ablation import ESTIMATORS, VARIANTS, Ablation, AblationRow, table_dict
 from twinslam.compare.config import config_to_yaml
-from twinslam.compare.geometry import ellipse_points
+from twinslam.compare.geometry import PoseTrack, ellipse_points
 from twinslam.compare.report_figures import COLOURS, _pyplot
 from twinslam.compare.results import (
     RESULT_MARKER,
@@ -44,7 +44,6 @@ from twinslam.frontend.types import (
     LandmarkKind,
     ScanSample,
     TrajectoryPoint,
-    TruthSample,
 )
 from twinslam.sim.scenario import scenario_to_yaml
 
@@ -59,16 +58,6 @@ _FIRST = 3
 
 _MARKERS = {int(LandmarkKind.CORNER): "s", int(LandmarkKind.DOOR_EDGE): "^",
             int(LandmarkKind.CYLINDER): "o", int(LandmarkKind.SENSOR): "D"}
-
-
-def _interp(points: tuple[TrajectoryPoint, ...] | list[TruthSample], t_ns: FloatArray
-            ) -> FloatArray:
-    """``(n, 3)`` poses at ``t_ns`` interpolated along a trajectory (heading unwrapped)."""
-    stamps = np.array([p.stamp_ns for p in points], dtype=np.float64)
-    xyt = np.array([[p.pose.x, p.pose.y, p.pose.theta] for p in points]).reshape(-1, 3)
-    theta = np.unwrap(xyt[:, 2])
-    return np.column_stack([np.interp(t_ns, stamps, xyt[:, 0]), np.interp(t_ns, stamps, xyt[:, 1]),
-                            np.interp(t_ns, stamps, theta)])
 
 
 def _scan_points(ablation: Ablation, poses: FloatArray, scans: list[ScanSample]) -> FloatArray:
@@ -96,7 +85,7 @@ def _panel(ax: Any, ablation: Ablation, trajectory: tuple[TrajectoryPoint, ...] 
     scans = scans[:: max(1, len(scans) // _SCANS)]
     t_ns = np.array([s.stamp_ns for s in scans], dtype=np.float64)
     truth = ablation.recording.truth()
-    poses = _interp(trajectory if trajectory else truth, t_ns)
+    poses = PoseTrack(trajectory if trajectory else truth).at(t_ns)
     pts = _scan_points(ablation, poses, scans)
     _walls(ax, ablation)
     ax.scatter(pts[:, 0], pts[:, 1], s=0.2, color="0.2", alpha=0.35, linewidths=0)
@@ -170,7 +159,7 @@ def loop_closure_figure(ablation: Ablation) -> Any:
             if er is None or not er.ok or not er.online:
                 continue
             t = np.array([e.stamp_ns for e in er.online], dtype=np.float64)
-            true = _interp(truth, t)
+            true = PoseTrack(truth).at(t)
             est = np.array([[e.pose.x, e.pose.y] for e in er.online])
             err = np.hypot(*(est - true[:, :2]).T)
             sigma = np.array([math.sqrt(max(np.linalg.eigvalsh(e.pose_cov[:2, :2])[-1], 0.0))

@@ -12,12 +12,13 @@ sec. 3.7).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 from scipy.stats import chi2
 
 from twinslam.compare.metrics import CONFIDENCE
-from twinslam.frontend.types import FloatArray
+from twinslam.frontend.types import FloatArray, TrajectoryPoint, TruthSample
 
 #: Points of an ellipse outline (the first is repeated to close it).
 ELLIPSE_POINTS = 48
@@ -63,3 +64,23 @@ def ellipse_points(
 
 
 __all__ = ["CHI2_95_2DOF", "ELLIPSE_POINTS", "chi2_2dof", "ellipse_points"]
+
+
+class PoseTrack:
+    """Poses of a trajectory (estimates or ground truth) interpolated linearly in time, the
+    heading unwrapped first so that it never interpolates across the +-pi cut."""
+
+    def __init__(self, points: Sequence[TrajectoryPoint] | Sequence[TruthSample]) -> None:
+        self.stamps_ns = np.array([p.stamp_ns for p in points], dtype=np.float64)
+        xyt = np.array([[p.pose.x, p.pose.y, p.pose.theta] for p in points]).reshape(-1, 3)
+        xyt[:, 2] = np.unwrap(xyt[:, 2])
+        self._xyt = xyt
+
+    def at(self, t_ns: FloatArray | float) -> FloatArray:
+        """``(n, 3)`` poses ``[x, y, theta]`` at the stamps ``t_ns`` (``(3,)`` for one stamp);
+        outside the track's span the end poses."""
+        t = np.asarray(t_ns, dtype=np.float64)
+        out: FloatArray = np.stack(
+            [np.interp(t, self.stamps_ns, self._xyt[:, k]) for k in range(3)], axis=-1
+        )
+        return out

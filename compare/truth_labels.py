@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from twinslam.compare.geometry import PoseTrack
 from twinslam.frontend.errors import ConfigError
 from twinslam.frontend.pipeline import FrontEnd
 from twinslam.frontend.se2 import Pose2
@@ -57,34 +58,28 @@ class TruthLabels:
                    "the robot's true poses" if not truth else "the true map")
             )
         self.gate_m = gate_m
-        self._stamps = np.array([s.stamp_ns for s in truth], dtype=np.float64)
-        poses = np.array([s.pose.as_array() for s in truth]).reshape(-1, 3)
-        self._x, self._y = poses[:, 0], poses[:, 1]
-        self._theta = np.unwrap(poses[:, 2])
+        self._track = PoseTrack(truth)
         self._map = true_map
         self._kinds = true_map.kind_array()
         self._start_ns = recording.start_ns
         self.dropped = 0
         self.labelled = 0
 
-    def _pose(self, stamp_ns: int) -> tuple[float, float, float]:
-        t = float(stamp_ns)
-        if not self._stamps[0] <= t <= self._stamps[-1]:
+    def _pose(self, stamp_ns: int) -> Pose2:
+        stamps = self._track.stamps_ns
+        if not stamps[0] <= float(stamp_ns) <= stamps[-1]:
             raise ConfigError(
                 f"observations at t={seconds(stamp_ns - self._start_ns):.3f} s lie outside the "
                 "ground truth's time range: they cannot be labelled with true landmarks"
             )
-        return (
-            float(np.interp(t, self._stamps, self._x)),
-            float(np.interp(t, self._stamps, self._y)),
-            float(np.interp(t, self._stamps, self._theta)),
-        )
+        x, y, theta = self._track.at(float(stamp_ns)).tolist()
+        return Pose2(x, y, theta)
 
     def label(self, obs: Observations) -> Observations:
         """``obs`` with the ids of their true landmarks; those near none are left out."""
         if len(obs) == 0:
             return obs.take(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64))
-        world = Pose2(*self._pose(obs.stamp_ns)).apply(obs.points())
+        world = self._pose(obs.stamp_ns).apply(obs.points())
         dist = np.linalg.norm(world[:, None, :] - self._map.positions[None, :, :], axis=2)
         dist = np.where(obs.kind_array()[:, None] == self._kinds[None, :], dist, np.inf)
         nearest = np.argmin(dist, axis=1)
