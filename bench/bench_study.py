@@ -10,9 +10,16 @@ figures) three ways:
   overhead of the study machinery is ``(study_1 - plain) / N`` against ``plain / N``;
 - ``study, 2 workers``: the same on two worker processes: the speed-up is ``plain / study_2``.
 
-The three are run in this order in one invocation, so that they see the same machine.  Beside
-the wall time, each line has two CPU times per run, which a machine shared with other work
-inflates far less than the wall time:
+The three are interleaved in one invocation, so that they see the same machine: the N runs are
+split into ``--rounds`` blocks (runs ``i, i + R, i + 2R, ...``), and each round runs its block
+the three ways, in an order that rotates from round to round, so that a machine that gets
+slower or faster during the bench, or a first line that warms the caches, favours none of them.
+The two clusters are started once, before the first round, and stopped after the last; their
+start and stop are timed and added to their lines, as a study of all N runs would pay them
+once.  The line's figures are the sums over the rounds; the ratios are also printed per round
+(lowest to highest), which shows how far the machine moved them.  Beside the wall time, each
+line has two CPU times per run, which a machine shared with other work inflates far less than
+the wall time:
 
 - ``run CPU``: the CPU time of the runs themselves (the plain loop's process, which runs them
   in one thread; in a study the thread of the worker that ran each run,
@@ -34,7 +41,7 @@ loop, 2 for two workers on two cores).  The load average (1 minute) at the start
 line tells a loaded machine: on two cores, a load above 2 means the runs waited for a core, and
 the wall times then say more about the other work than about the study.  Usage::
 
-    python bench/bench_study.py [--runs 40] [--world basic] [--duration S]
+    python bench/bench_study.py [--runs 40] [--rounds 4] [--world basic] [--duration S]
     python bench/bench_study.py --settings [--repeat 2] [--runs 8] [--duration 25]
 """
 
@@ -46,7 +53,7 @@ import resource
 import tempfile
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -152,9 +159,140 @@ def _compare_settings(study: Any, repeat: int) -> None:
                 )
 
 
+def _tree_cpu_s() -> float:
+    """User + system CPU time of this process and every descendant, alive or finished."""
+    import psutil  # type: ignore[import-untyped]
+
+    total = time.process_time() + _children_cpu_s()
+    for child in psutil.Process().children(recursive=True):
+        try:
+            t = child.cpu_times()
+        except psutil.Error:  # exited since the listing
+            continue
+        total += t.user + t.system
+    return total
+
+
+def _measure_tree(work: Callable[[], float]) -> Measured:
+    """Run ``work`` (it returns its runs' CPU time) with the CPU of the whole process tree."""
+    load = os.getloadavg()[0]
+    start, cpu = time.perf_counter(), _tree_cpu_s()
+    run_cpu = work()
+    wall = time.perf_counter() - start
+    return Measured(wall, run_cpu, _tree_cpu_s() - cpu, load, os.getloadavg()[0])
+
+
+def _plain(block: Any, root: Path) -> Measured:
+    """The plain loop over ``block`` in this thread; its CPU is this thread's (the clusters'
+    event loops, idle in this process meanwhile, are not the loop's)."""
+    load = os.getloadavg()[0]
+    start, cpu = time.perf_counter(), time.thread_time()
+    for spec in block.runs:
+        execute(spec.config(), root / spec.id, progress=False, figures=False)
+    wall, own = time.perf_counter() - start, time.thread_time() - cpu
+    return Measured(wall, own, own, load, os.getloadavg()[0])
+
+
+def _close(cluster: Any) -> float:
+    cluster.close()
+    return 0.0
+
+
+def _total(parts: list[Measured]) -> Measured:
+    return Measured(
+        sum(m.wall_s for m in parts),
+        sum(m.run_cpu_s for m in parts),
+        sum(m.all_cpu_s for m in parts),
+        parts[0].load_start,
+        parts[-1].load_end,
+    )
+
+
+def _spread(values: list[float], fmt: str) -> str:
+    return " .. ".join(format(v, fmt) for v in (min(values), max(values)))
+
+
+def _interleaved(study: Any, rounds: int) -> None:
+    """The three lines over ``rounds`` interleaved blocks (module docstring)."""
+    import dask
+    from distributed import LocalCluster
+
+    n = len(study)
+    blocks = [replace(study, runs=study.runs[i::rounds]) for i in range(rounds)]
+    blocks = [b for b in blocks if b.runs]
+    lines: dict[str, list[Measured]] = {"plain": [], "1": [], "2": []}
+    clusters: dict[str, Any] = {}
+    with tempfile.TemporaryDirectory(prefix="bench_study.") as tmp:
+        root = Path(tmp)
+
+        def start(workers: int) -> float:
+            with dask.config.set(QUIET_CLUSTER):
+                clusters[str(workers)] = LocalCluster(
+                    n_workers=workers, threads_per_worker=1, processes=True,
+                    dashboard_address=":0",
+                )
+            return 0.0
+
+        for workers in (1, 2):
+            lines[str(workers)].append(_measure_tree(partial(start, workers)))
+        try:
+            order = ["plain", "1", "2"]
+            for i, block in enumerate(blocks):
+                for name in order[i % 3 :] + order[: i % 3]:
+                    out = root / name / str(i)
+                    if name == "plain":
+                        lines[name].append(_plain(block, out))
+                        continue
+                    address = clusters[name].scheduler_address
+
+                    def on_cluster(
+                        block: Any = block, out: Path = out, address: str = address
+                    ) -> float:
+                        r = run_study(block, out, scheduler=address, progress=False, report=False)
+                        assert r.failed == 0, "a run failed"
+                        return r.run_cpu_s
+
+                    lines[name].append(_measure_tree(on_cluster))
+        finally:
+            for name, cluster in clusters.items():
+                lines[name].append(_measure_tree(partial(_close, cluster)))
+    plain, one, two = _total(lines["plain"]), _total(lines["1"]), _total(lines["2"])
+    _print_line("plain serial loop", plain, n)
+    _print_line("study, 1 worker", one, n)
+    _print_line("study, 2 workers", two, n)
+    # per round: the lines' block times without the clusters' start and stop
+    p, o, t = lines["plain"], lines["1"][1:-1], lines["2"][1:-1]
+    start_stop = [lines[k][0].wall_s + lines[k][-1].wall_s for k in ("1", "2")]
+    print(
+        f"clusters' start + stop: {start_stop[0]:.1f} s (1 worker), {start_stop[1]:.1f} s "
+        f"(2 workers), in the lines above"
+    )
+    print(
+        f"per-run overhead of the study machinery (1 worker against the plain loop; target "
+        f"< 5 %): wall {(one.wall_s - plain.wall_s) / n:+.3f} s = "
+        f"{_percent(one.wall_s, plain.wall_s)}, run CPU {_percent(one.run_cpu_s, plain.run_cpu_s)}"
+        f", all CPU {_percent(one.all_cpu_s, plain.all_cpu_s)}; per round, wall "
+        + _spread(
+            [100 * (b.wall_s - a.wall_s) / a.wall_s for a, b in zip(p, o, strict=True)], "+.1f"
+        )
+        + " %"
+    )
+    print(
+        f"speed-up of 2 workers (target >= 1.8x): {plain.wall_s / two.wall_s:.2f}x over the "
+        f"plain serial loop, {one.wall_s / two.wall_s:.2f}x over 1 worker; all CPU of 2 workers "
+        f"{_percent(two.all_cpu_s, plain.all_cpu_s)} against the plain loop; per round, over "
+        "the plain loop "
+        + _spread([a.wall_s / b.wall_s for a, b in zip(p, t, strict=True)], ".2f")
+        + "x"
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=40)
+    parser.add_argument(
+        "--rounds", type=int, default=4, help="interleaved blocks the runs are split into"
+    )
     parser.add_argument("--world", default="basic")
     parser.add_argument("--duration", type=float, default=None, help="seconds of each run")
     parser.add_argument(
@@ -177,40 +315,7 @@ def main() -> None:
         f"{'':26s}{'[s/run]':>8s}{'[s/run]':>10s}{'[s/run]':>10s}{'[s]':>9s}{'':7s}"
         "   start -> end"
     )
-    with tempfile.TemporaryDirectory(prefix="bench_study.") as tmp:
-        root = Path(tmp)
-
-        def plain_loop() -> None:
-            for spec in study.runs:
-                execute(spec.config(), root / "plain" / spec.id, progress=False, figures=False)
-
-        def on_cluster(workers: int) -> Callable[[], float]:
-            def work() -> float:
-                r = run_study(
-                    study, root / str(workers), workers=workers, progress=False, report=False
-                )
-                assert r.failed == 0, "a run failed"
-                return r.run_cpu_s
-
-            return work
-
-        plain = _measure(plain_loop)
-        _print_line("plain serial loop", plain, n)
-        one = _measure(on_cluster(1))
-        _print_line("study, 1 worker", one, n)
-        two = _measure(on_cluster(2))
-        _print_line("study, 2 workers", two, n)
-    print(
-        f"per-run overhead of the study machinery (1 worker against the plain loop; target "
-        f"< 5 %): wall {(one.wall_s - plain.wall_s) / n:+.3f} s = "
-        f"{_percent(one.wall_s, plain.wall_s)}, run CPU {_percent(one.run_cpu_s, plain.run_cpu_s)}"
-        f", all CPU {_percent(one.all_cpu_s, plain.all_cpu_s)}"
-    )
-    print(
-        f"speed-up of 2 workers (target >= 1.8x): {plain.wall_s / two.wall_s:.2f}x over the "
-        f"plain serial loop, {one.wall_s / two.wall_s:.2f}x over 1 worker; all CPU of 2 workers "
-        f"{_percent(two.all_cpu_s, plain.all_cpu_s)} against the plain loop"
-    )
+    _interleaved(study, a.rounds)
 
 
 if __name__ == "__main__":
