@@ -68,6 +68,11 @@ twinslam:
         new_min_distance_m: 1.3
     ekf:
       jacobians: observability_constrained
+      # no merging of landmarks mapped twice: the landmarks of a cluster stand 0.18-0.36 m
+      # apart, within the spread of their estimates, where the joint test of two estimates
+      # (frontend/association/duplicates.py) cannot tell two landmarks from one, and the careful
+      # rules' new_min_distance_m already keeps a landmark from being mapped twice
+      merge_gate_d2: null
       ambiguous: mixture
       ambiguous_gate_d2: 16.0
       ambiguous_radius_m: 0.5
