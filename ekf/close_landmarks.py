@@ -56,7 +56,7 @@ def second_order_ratio(state: StateGaussian, j: int, cov_r: FloatArray) -> float
     """``lambda_max(S^-1 C2)`` of an observation of the landmark at state index ``j`` with
     measurement covariance ``cov_r`` at the current state (module docstring)."""
     x = state.mean
-    a = 3 + 2 * j
+    a = state.offset(j)
     cols = [0, 1, 2, a, a + 1]
     block = state.block(cols)
     dx, dy = float(x[a] - x[0]), float(x[a + 1] - x[1])

@@ -11,6 +11,7 @@ from twinslam.ekf.lost import LostConfig
 from twinslam.frontend.checks import require_choice, require_nonnegative, require_positive
 from twinslam.frontend.consistency import ConsistencyConfig
 from twinslam.frontend.errors import ConfigError
+from twinslam.frontend.odometry_calibration import OdometryCalibrationConfig
 
 _JACOBIANS = ("current", "first_estimates", "observability_constrained")
 
@@ -89,6 +90,14 @@ class EkfConfig:
     - ``lost``: what the filter does during an episode (:mod:`twinslam.ekf.lost`: inflate the
       robot's covariance, withhold new landmarks, apply a batch's matches only when jointly
       compatible).
+    - ``odometry_calibration``: the odometry's scale error and turn-rate bias ``c = (k, b)``
+      carried in the state beside the pose, with its prior (both standard deviations ``0``,
+      the default: not carried, the odometry taken as it is;
+      :mod:`twinslam.frontend.odometry_calibration` for the model,
+      :mod:`twinslam.ekf.robot_block` for the filter).  Use it where the odometry's wheel
+      radius or command scale and its turn-rate offset are not known for the robot at hand;
+      the estimate and its standard deviations go to ``metrics.json``
+      (:meth:`EkfSlam.diagnostics`).
     """
 
     landmark_init: Literal["inverse", "placeholder"] = "inverse"
@@ -107,6 +116,9 @@ class EkfConfig:
     merge_gate_d2: float | None = 13.8
     consistency: ConsistencyConfig = field(default_factory=ConsistencyConfig)
     lost: LostConfig = field(default_factory=LostConfig)
+    odometry_calibration: OdometryCalibrationConfig = field(
+        default_factory=OdometryCalibrationConfig
+    )
 
     def __post_init__(self) -> None:
         require_choice("ekf", "landmark_init", self.landmark_init, ("inverse", "placeholder"))

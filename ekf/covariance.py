@@ -1,4 +1,9 @@
-"""The EKF's Gaussian ``N(mu, Sigma)`` over ``[x, y, theta, m1_x, m1_y, ...]``, in growable buffers.
+"""The EKF's Gaussian ``N(mu, Sigma)`` over ``[x_r, m1_x, m1_y, ...]``, in growable buffers.
+
+The robot block ``x_r`` comes first: the pose ``(x, y, theta)`` and, when the filter carries
+them, the pose's companions (the odometry calibration, :mod:`twinslam.ekf.robot_block`);
+``robot_dim`` is its length and :meth:`StateGaussian.offset` the one place that says where a
+landmark's entries are.
 
 Storage: the mean and the covariance live in preallocated buffers sized for ``capacity``
 landmarks; when a landmark is appended to a full buffer the capacity grows geometrically (by
@@ -42,20 +47,23 @@ def check_pose_covariance(cov: FloatArray, what: str) -> FloatArray:
 
 
 class StateGaussian:
-    """Mean ``mu`` (length ``n = 3 + 2 m``) and covariance ``Sigma`` (``n x n``, lower triangle)
-    of the robot pose and ``m`` point landmarks, with room for ``capacity`` landmarks."""
+    """Mean ``mu`` (length ``n = d + 2 m``) and covariance ``Sigma`` (``n x n``, lower triangle)
+    of the robot block (length ``d``: the pose first) and ``m`` point landmarks, with room for
+    ``capacity`` landmarks.  ``robot`` and ``robot_cov`` are the robot block's initial mean and
+    covariance (the pose alone: ``d = 3``)."""
 
     def __init__(
-        self, pose: FloatArray, pose_cov: FloatArray, *, capacity: int, growth_factor: float
+        self, robot: FloatArray, robot_cov: FloatArray, *, capacity: int, growth_factor: float
     ) -> None:
         self._growth = growth_factor
         self._cap = capacity
-        dim = 3 + 2 * capacity
+        self._r = r = len(robot)
+        dim = r + 2 * capacity
         self._x: FloatArray = np.zeros(dim)
         self._p: FloatArray = np.zeros((dim, dim))
         self._m = 0
-        self._x[:3] = pose
-        self._p[:3, :3] = 0.5 * (pose_cov + pose_cov.T)
+        self._x[:r] = robot
+        self._p[:r, :r] = 0.5 * (robot_cov + robot_cov.T)
 
     # -- sizes ---------------------------------------------------------------------------------
 
@@ -65,9 +73,18 @@ class StateGaussian:
         return self._m
 
     @property
+    def robot_dim(self) -> int:
+        """Entries of the robot block, ``d`` (3: the pose alone)."""
+        return self._r
+
+    @property
     def dim(self) -> int:
-        """``n = 3 + 2 m``."""
-        return 3 + 2 * self._m
+        """``n = d + 2 m``."""
+        return self._r + 2 * self._m
+
+    def offset(self, j: int) -> int:
+        """The state entry of landmark ``j``'s x coordinate (``y``: the next one), ``d + 2 j``."""
+        return self._r + 2 * j
 
     @property
     def capacity(self) -> int:
@@ -94,18 +111,25 @@ class StateGaussian:
         return out
 
     def robot_block(self) -> FloatArray:
-        """A symmetric copy of the 3x3 robot block ``Sigma_rr``."""
+        """A symmetric copy of the 3x3 pose block ``Sigma_rr`` (the robot block's other
+        entries, when carried, are not in it: :meth:`robot_full`)."""
         out: FloatArray = self._p[:3, :3].copy()
         out[0, 1], out[0, 2], out[1, 2] = out[1, 0], out[2, 0], out[2, 1]
         return out
 
+    def robot_full(self) -> FloatArray:
+        """A symmetric copy of the whole ``d x d`` robot block."""
+        block = self._p[: self._r, : self._r]
+        out: FloatArray = np.tril(block) + np.tril(block, -1).T
+        return out
+
     def robot_cross(self) -> FloatArray:
-        """The landmark-robot block ``Sigma_mr`` (``(2 m, 3)``): a view, for reading only."""
-        out: FloatArray = self._p[3 : self.dim, :3]
+        """The landmark-pose block ``Sigma_mr`` (``(2 m, 3)``): a view, for reading only."""
+        out: FloatArray = self._p[self._r : self.dim, :3]
         return out
 
     def robot_rows(self) -> FloatArray:
-        """The robot rows ``Sigma_r,:`` (``(3, n)``) of the full matrix, a copy."""
+        """The pose rows ``Sigma_r,:`` (``(3, n)``) of the full matrix, a copy."""
         n = self.dim
         out = np.empty((3, n))
         out[:, :3] = self.robot_block()
@@ -117,7 +141,7 @@ class StateGaussian:
         item = self._p.itemsize
         dim = self._p.shape[0]
         view: FloatArray = as_strided(
-            self._p[3:, 3:],
+            self._p[self._r :, self._r :],
             shape=(self._m, 2, 2),
             strides=(2 * (dim + 1) * item, dim * item, item),
             writeable=False,
@@ -166,18 +190,22 @@ class StateGaussian:
 
     def propagate_robot(self, f_x: FloatArray, q: FloatArray) -> None:
         """The prediction's covariance: ``Sigma_rr <- F_x Sigma_rr F_x^T + Q`` and
-        ``Sigma_mr <- Sigma_mr F_x^T`` (the landmark block is untouched; O(n))."""
+        ``Sigma_mr <- Sigma_mr F_x^T`` over the whole robot block (``F_x``, ``Q``: ``d x d``;
+        the landmark block is untouched; O(n))."""
         n = self.dim
-        p_rr = f_x @ self.robot_block() @ f_x.T + q
-        self._p[:3, :3] = 0.5 * (p_rr + p_rr.T)
-        if n > 3:
-            p_mr = self._p[3:n, :3]
+        r = self._r
+        p_rr = f_x @ self.robot_full() @ f_x.T + q
+        self._p[:r, :r] = 0.5 * (p_rr + p_rr.T)
+        if n > r:
+            p_mr = self._p[r:n, :r]
             p_mr[...] = p_mr @ f_x.T
 
     def inflate_robot(self, k: float) -> None:
-        """``Sigma_rr <- k Sigma_rr`` (``k >= 1``), the cross terms unchanged: the same as
-        process noise ``(k - 1) Sigma_rr`` added to the robot alone, so ``Sigma`` stays
-        positive semi-definite (the sum of two such matrices)."""
+        """``Sigma_rr <- k Sigma_rr`` (``k >= 1``) on the 3x3 pose block only, the cross terms
+        (with the landmarks and with the rest of the robot block) unchanged: the same as
+        process noise ``(k - 1) Sigma_rr`` added to the pose alone, so ``Sigma`` stays
+        positive semi-definite (the sum of two such matrices).  The odometry calibration is
+        not inflated: an unmodelled motion moves the robot, not its odometry's scale."""
         self._p[:3, :3] *= k
 
     def update_2d(self, pht: FloatArray, s: FloatArray, y: FloatArray, what: str) -> float:
@@ -222,14 +250,15 @@ class StateGaussian:
         self._m += 1
 
     def remove_landmark(self, j: int) -> None:
-        """Take landmark ``j`` (state entries ``3 + 2j, 4 + 2j``) out of the mean and the
+        """Take landmark ``j`` (state entries ``offset(j)`` and the next) out of the mean and the
         covariance: the marginal of the rest, which for a Gaussian is the rest of its rows and
         columns.  The entries after it move up two places (O(n^2)); the lower triangle stays a
         lower triangle because the order of the kept entries is kept."""
         if not 0 <= j < self._m:
             raise IndexError(f"landmark {j} outside 0..{self._m - 1}")
         n = self.dim
-        keep = np.delete(np.arange(n), [3 + 2 * j, 4 + 2 * j])
+        a = self.offset(j)
+        keep = np.delete(np.arange(n), [a, a + 1])
         self._x[: n - 2] = self._x[keep]
         self._p[: n - 2, : n - 2] = self._p[np.ix_(keep, keep)]
         self._x[n - 2 : n] = 0.0
@@ -255,7 +284,7 @@ class StateGaussian:
             return
         cap = max(landmarks, math.ceil(self._cap * self._growth))
         n = self.dim
-        dim = 3 + 2 * cap
+        dim = self._r + 2 * cap
         x = np.zeros(dim)
         p = np.zeros((dim, dim))
         x[:n] = self._x[:n]

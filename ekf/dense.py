@@ -41,14 +41,17 @@ def dense_update(
     r: FloatArray,
     *,
     joseph: bool = False,
+    robot_dim: int = 3,
 ) -> tuple[FloatArray, FloatArray]:
     """One range-bearing update of landmark ``j`` with a dense 2 x n ``H``.
 
     ``joseph=False``: ``P <- (I - K H) P``; ``joseph=True``:
     ``P <- (I - K H) P (I - K H)^T + K R K^T`` (Bucy & Joseph 1968), the reference form.
+    ``robot_dim``: the entries of the robot block before the landmarks (the pose first; the
+    measurement does not depend on the others, their columns of ``H`` are zero).
     """
     n = len(x)
-    a = 3 + 2 * j
+    a = robot_dim + 2 * j
     zhat, h_r, h_m = models.observe(x[:3], x[a : a + 2])
     h = np.zeros((2, n))
     h[:, :3] = h_r

@@ -64,7 +64,7 @@ class IteratedUpdate:
         k = len(matched)
         cols = [0, 1, 2]
         for j in landmarks:
-            cols += [3 + 2 * j, 4 + 2 * j]
+            cols += [state.offset(j), state.offset(j) + 1]
         pc = state.columns(cols)  # (n, c)
         p_cc = pc[cols]
         rows = [a.index for a in matched]

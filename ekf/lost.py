@@ -193,14 +193,14 @@ class LostFilter:
         x = st.mean
         landmarks = [index_of[int(a.landmark_id)] for a in matched if a.landmark_id is not None]
         n = len(landmarks)
-        positions = np.array([x[3 + 2 * j : 5 + 2 * j] for j in landmarks])
+        positions = np.array([x[st.offset(j) : st.offset(j) + 2] for j in landmarks])
         z, h_r, h_m = models.observe_many(x[:3], positions)
         cols = [0, 1, 2]
         h = np.zeros((2 * n, 3 + 2 * n))
         y = np.empty(2 * n)
         r = np.zeros((2 * n, 2 * n))
         for row, (a, j) in enumerate(zip(matched, landmarks, strict=True)):
-            cols += [3 + 2 * j, 4 + 2 * j]
+            cols += [st.offset(j), st.offset(j) + 1]
             rows = slice(2 * row, 2 * row + 2)
             h[rows, :3] = h_r[row]
             h[rows, 3 + 2 * row : 5 + 2 * row] = h_m[row]

@@ -34,7 +34,7 @@ from twinslam.frontend.types import FloatArray, IntArray
 def constrain_equal(state: StateGaussian, a: int, b: int) -> float:
     """The perfect measurement ``m_a - m_b = 0`` of landmarks ``a`` and ``b`` (state order);
     returns the ``d2`` of the difference it removed (module docstring)."""
-    ea, eb = 3 + 2 * a, 3 + 2 * b
+    ea, eb = state.offset(a), state.offset(b)
     x = state.mean
     cols = state.columns([ea, ea + 1, eb, eb + 1])
     pht = cols[:, :2] - cols[:, 2:]  # Sigma H^T, (n, 2)
@@ -72,11 +72,13 @@ class DuplicateMerger:
         m = st.landmarks
         if m < 2:
             return []
-        positions = st.mean[3:].reshape(m, 2).copy()
+        positions = st.mean[st.robot_dim :].reshape(m, 2).copy()
 
         def cross(pairs: Sequence[tuple[int, int]]) -> list[FloatArray]:
-            return [st.block([3 + 2 * i, 4 + 2 * i, 3 + 2 * j, 4 + 2 * j])[:2, 2:]
-                    for i, j in pairs]
+            return [
+                st.block([st.offset(i), st.offset(i) + 1, st.offset(j), st.offset(j) + 1])[:2, 2:]
+                for i, j in pairs
+            ]
 
         pairs = duplicate_pairs(
             np.asarray(ids, dtype=np.int64), positions, st.landmark_blocks(), cross,

@@ -5,7 +5,12 @@ Robotics*, 2005, section 10.3, table 10.2), with a body-frame odometry increment
 velocity command and the correspondence test delegated to the front end's association policy.
 State and covariance, map frame, metres and radians::
 
-    mu = [x, y, theta, m1_x, m1_y, m2_x, m2_y, ...],     Sigma: (3 + 2m) x (3 + 2m)
+    mu = [x, y, theta, (k, b,) m1_x, m1_y, m2_x, m2_y, ...],     Sigma: (d + 2m) x (d + 2m)
+
+The robot block is the pose, ``d = 3``, or the pose and the odometry calibration ``c = (k, b)``
+(``EkfConfig.odometry_calibration``, ``d = 5``; :mod:`twinslam.ekf.robot_block`, which owns the
+prediction of the whole block); :class:`~twinslam.ekf.covariance.StateGaussian` says where each
+landmark sits.
 
 Each cycle:
 
@@ -29,7 +34,7 @@ ambiguous observations (:mod:`twinslam.ekf.mixture`).  The storage of ``mu`` and
 (growable buffers, ``Sigma`` in its lower triangle) is
 :class:`twinslam.ekf.covariance.StateGaussian`.
 
-Cost with ``n = 3 + 2m``: a prediction O(n) (only the robot rows change); a matched observation
+Cost with ``n = d + 2m``: a prediction O(n) (only the robot rows change); a matched observation
 O(n) for ``S`` and ``Sigma H^T`` (``H`` has five non-zero columns) and O(n^2) for the rank-2
 downdate of ``Sigma``, done in place; a new landmark O(n).
 """
@@ -52,6 +57,7 @@ from twinslam.ekf.linearisation import make_linearisation
 from twinslam.ekf.lost import LostFilter
 from twinslam.ekf.merging import DuplicateMerger
 from twinslam.ekf.mixture import AmbiguousUpdate, MixtureUpdate, RejectAmbiguous
+from twinslam.ekf.robot_block import make_robot_block
 from twinslam.frontend.association import AssociationPolicy, LandmarkBelief
 from twinslam.frontend.association.belief import LandmarkKinds
 from twinslam.frontend.association.duplicates import merge_diagnostics
@@ -59,6 +65,7 @@ from twinslam.frontend.backend import diagnostics_of
 from twinslam.frontend.checks import require_finite, require_positive
 from twinslam.frontend.consistency import ConsistencyRecord
 from twinslam.frontend.lines import HeadingObservation
+from twinslam.frontend.odometry_calibration import CalibrationEstimate
 from twinslam.frontend.se2 import Pose2, wrap_angle
 from twinslam.frontend.types import (
     Association,
@@ -113,8 +120,10 @@ class EkfSlam:
         cov0 = check_pose_covariance(initial_cov, "EkfSlam initial_cov")
         self._policy = policy
         pose0 = initial_pose.as_array()
+        self._robot = make_robot_block(cfg.odometry_calibration)
+        robot0, robot_cov0 = self._robot.prior(pose0, cov0)
         self._state = StateGaussian(
-            pose0, cov0, capacity=cfg.initial_capacity, growth_factor=cfg.growth_factor
+            robot0, robot_cov0, capacity=cfg.initial_capacity, growth_factor=cfg.growth_factor
         )
         self._lin = make_linearisation(cfg.jacobians, pose0)
         # the update of the matched observations: all of a batch iterated jointly, or one at a
@@ -178,9 +187,12 @@ class EkfSlam:
 
     def diagnostics(self) -> Mapping[str, float]:
         """``{"mixture_updates": n}`` when the mixture update is on, ``{"close_iterated": n}``
-        (observations the close-landmark rule iterated), and the association policy's own
-        counts (e.g. the joint searches cut short)."""
+        (observations the close-landmark rule iterated), the association policy's own
+        counts (e.g. the joint searches cut short), and the odometry calibration's estimate
+        when it is carried (:meth:`calibration`)."""
+        calibration = self.calibration()
         return {
+            **(calibration.as_dict() if calibration is not None else {}),
             **self._ambiguous.diagnostics(),
             **diagnostics_of(self._matched),
             **diagnostics_of(self._policy),
@@ -192,9 +204,16 @@ class EkfSlam:
         (:class:`~twinslam.frontend.consistency.ConsistencyReport`)."""
         return self._lost.record()
 
+    def calibration(self) -> CalibrationEstimate | None:
+        """The odometry calibration ``(k, b)`` and its standard deviations now, or ``None``
+        when the filter does not carry it (``EkfConfig.odometry_calibration``)."""
+        st = self._state
+        d = st.robot_dim
+        return self._robot.estimate(st.mean[:d], st.robot_full())
+
     @property
     def dim(self) -> int:
-        """Length of the state vector, ``3 + 2 m``."""
+        """Length of the state vector, ``d + 2 m`` (``d``: the robot block's entries)."""
         return self._state.dim
 
     @property
@@ -204,7 +223,7 @@ class EkfSlam:
 
     @property
     def state(self) -> FloatArray:
-        """A copy of the state vector ``[x, y, theta, m1_x, m1_y, ...]``."""
+        """A copy of the state vector ``[x, y, theta, (k, b,) m1_x, m1_y, ...]``."""
         return self._state.mean.copy()
 
     @property
@@ -214,7 +233,8 @@ class EkfSlam:
 
     @property
     def landmark_ids(self) -> IntArray:
-        """Ids in state order (landmark ``k`` occupies state entries ``3 + 2k, 4 + 2k``)."""
+        """Ids in state order (landmark ``k`` occupies state entries ``d + 2k, d + 2k + 1``,
+        ``d`` the robot block's entries)."""
         return np.array(self._ids, dtype=np.int64)
 
     def pose(self) -> Pose2:
@@ -234,7 +254,7 @@ class EkfSlam:
         st = self._state
         m = st.landmarks
         x = st.mean
-        positions = x[3:].reshape(m, 2).copy()
+        positions = x[st.robot_dim :].reshape(m, 2).copy()
         z, h_r, h_m = models.observe_many(x[:3], positions)
         h_r, h_m = self._lin.measurements(x[:3], h_r, h_m)
         p_rr = st.robot_block()
@@ -262,7 +282,7 @@ class EkfSlam:
             cols = [0, 1, 2]
             h = np.zeros((2 * k, 3 + 2 * k))
             for row, i in enumerate(idx):
-                cols += [3 + 2 * i, 4 + 2 * i]
+                cols += [st.offset(i), st.offset(i) + 1]
                 h[2 * row : 2 * row + 2, :3] = h_r[i]
                 h[2 * row : 2 * row + 2, 3 + 2 * row : 5 + 2 * row] = h_m[i]
             out: FloatArray = h @ st.block(cols) @ h.T
@@ -288,7 +308,10 @@ class EkfSlam:
 
         ``mu_r <- mu_r (+) delta``; ``Sigma_rr <- F_x Sigma_rr F_x^T + F_u Sigma_u F_u^T`` with
         ``Sigma_u`` the step's own covariance (from the front end's wheel or velocity noise
-        model: no tuned process noise); ``Sigma_rm <- F_x Sigma_rm``.  O(n).
+        model: no tuned process noise); ``Sigma_rm <- F_x Sigma_rm``.  O(n).  With the odometry
+        calibration the increment is first corrected by it over the step's span
+        ``dt = (stamp_ns - prev_stamp_ns) / 1e9`` and ``F_x`` gains its columns
+        (:mod:`twinslam.ekf.robot_block`).
         """
         delta = step.delta.as_array()
         if not np.all(np.isfinite(delta)):
@@ -310,11 +333,13 @@ class EkfSlam:
 
         if not self._trajectory:
             self._record(step.prev_stamp_ns)
-        x = self._state.mean
-        new, f_x, f_u = models.motion(x[:3], delta)
-        f_x = self._lin.propagation(new, f_x)
-        x[:3] = new
-        self._state.propagate_robot(f_x, f_u @ cov_u @ f_u.T)
+        st = self._state
+        x = st.mean
+        d = st.robot_dim
+        dt_s = (step.stamp_ns - step.prev_stamp_ns) / 1e9
+        new, f, q = self._robot.motion(x[:d], delta, dt_s, cov_u, self._lin)
+        x[:d] = new
+        st.propagate_robot(f, q)
         self._odom_pose = step.odom_pose
         self._stamp_ns = step.stamp_ns
         self._version += 1
@@ -413,7 +438,7 @@ class EkfSlam:
             pose=pose,
             pose_cov=st.robot_block(),
             landmark_ids=self.landmark_ids,
-            landmarks=st.mean[3:].reshape(st.landmarks, 2).copy(),
+            landmarks=st.mean[st.robot_dim :].reshape(st.landmarks, 2).copy(),
             landmark_covs=st.landmark_blocks(),
             map_to_odom=pose @ self._odom_pose.inverse(),
             landmark_kinds=self._kinds.of(self._ids),
@@ -458,7 +483,7 @@ class EkfSlam:
         """
         st = self._state
         x = st.mean
-        a = 3 + 2 * j
+        a = st.offset(j)
         px, py, th = float(x[0]), float(x[1]), float(x[2])
         dx, dy = float(x[a]) - px, float(x[a + 1]) - py
         q = max(dx * dx + dy * dy, models.MIN_SQUARED_RANGE_M2)
