@@ -27,7 +27,9 @@ update (:class:`~twinslam.ekf.iterated.IteratedUpdate`, Gauss-Newton on the post
 relinearised at each iterate) instead of one linear step.  Every other observation takes the
 ordinary update of the core.  The iterated update evaluates its Jacobians at the current
 iterate whatever ``EkfConfig.jacobians`` says: the few observations it takes are exactly those
-where the current estimate is the better linearisation point.
+where the current estimate is the better linearisation point.  The test itself is taken on the
+pose and landmark entries alone: with the range scale carried (:mod:`twinslam.ekf.range_scale`)
+its share of ``S`` is left out, which can only make ``S`` smaller and the rule iterate more.
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ import numpy as np
 from twinslam.ekf import models
 from twinslam.ekf.covariance import StateGaussian
 from twinslam.ekf.iterated import IteratedUpdate
+from twinslam.ekf.range_scale import RangeModel
 from twinslam.frontend.types import (
     Association,
     Decision,
@@ -88,11 +91,14 @@ class CloseLandmarkRule:
         ratio: float,
         iterations: int,
         tolerance: float,
+        range_model: RangeModel | None = None,
     ) -> None:
         self._state = state
         self._correct = correct
         self.ratio = ratio
-        self._iterated = IteratedUpdate(state, iterations=iterations, tolerance=tolerance)
+        self._iterated = IteratedUpdate(
+            state, iterations=iterations, tolerance=tolerance, range_model=range_model
+        )
         self.iterated_count = 0
 
     def __call__(

@@ -98,6 +98,12 @@ class EkfConfig:
       radius or command scale and its turn-rate offset are not known for the robot at hand;
       the estimate and its standard deviations go to ``metrics.json``
       (:meth:`EkfSlam.diagnostics`).
+    - ``range_scale_std``: above 0, the filter also carries the range scale ``s`` (every
+      range is ``(1 + s)`` times the true one; prior ``N(0, range_scale_std^2)``, constant
+      over the run; :mod:`twinslam.ekf.range_scale`), the online form of the graph's
+      ``batch_range_scale_std``.  Use it where the landmark sensor's range calibration is not
+      known for the robot at hand; the estimate goes to ``metrics.json`` (``range_scale``,
+      ``range_scale_std``).  ``0`` (default): the ranges as they are.
     """
 
     landmark_init: Literal["inverse", "placeholder"] = "inverse"
@@ -119,6 +125,7 @@ class EkfConfig:
     odometry_calibration: OdometryCalibrationConfig = field(
         default_factory=OdometryCalibrationConfig
     )
+    range_scale_std: float = 0.0
 
     def __post_init__(self) -> None:
         require_choice("ekf", "landmark_init", self.landmark_init, ("inverse", "placeholder"))
@@ -130,7 +137,9 @@ class EkfConfig:
             close_ratio=self.close_ratio,
         )
         require_positive("ekf", allow_inf=True, ambiguous_max_extent_m=self.ambiguous_max_extent_m)
-        require_nonnegative("ekf", ambiguous_radius_m=self.ambiguous_radius_m)
+        require_nonnegative(
+            "ekf", ambiguous_radius_m=self.ambiguous_radius_m, range_scale_std=self.range_scale_std
+        )
         if self.merge_gate_d2 is not None:
             require_positive("ekf", merge_gate_d2=self.merge_gate_d2)
         for name in ("initial_capacity", "iterations", "close_iterations"):

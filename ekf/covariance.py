@@ -167,16 +167,19 @@ class StateGaussian:
         out: FloatArray = np.where(rows >= c[None, :], p[:, c], p[c, :].T)
         return out
 
-    def landmark_columns(self, a: int) -> FloatArray:
+    def landmark_columns(self, a: int, extra: Sequence[int] = ()) -> FloatArray:
         """The five full columns ``Sigma[:, (0, 1, 2, a, a + 1)]`` (``(n, 5)``) that a
-        range-bearing Jacobian of the landmark at state entry ``a`` touches: the fast form of
-        :meth:`columns` for the per-observation update."""
+        range-bearing Jacobian of the landmark at state entry ``a`` touches, then the columns
+        ``extra`` of the robot block (the range scale's): the fast form of :meth:`columns` for
+        the per-observation update."""
         p = self._p[: self.dim, : self.dim]
-        pc = p[:, [0, 1, 2, a, a + 1]]
+        pc = p[:, [0, 1, 2, a, a + 1, *extra]]
         pc[0, 1] = p[1, 0]
         pc[:2, 2] = p[2, :2]
         pc[:a, 3] = p[a, :a]
         pc[: a + 1, 4] = p[a + 1, : a + 1]
+        for k, c in enumerate(extra, start=5):
+            pc[:c, k] = p[c, :c]
         return pc
 
     def block(self, cols: Sequence[int]) -> FloatArray:

@@ -31,6 +31,7 @@ import numpy as np
 from twinslam.ekf import models
 from twinslam.ekf.covariance import StateGaussian
 from twinslam.ekf.errors import EkfError
+from twinslam.ekf.range_scale import RangeModel, UnitRange
 from twinslam.frontend.se2 import wrap_angle, wrap_angles
 from twinslam.frontend.types import (
     Association,
@@ -44,10 +45,18 @@ from twinslam.frontend.types import (
 class IteratedUpdate:
     """The iterated EKF update of all matched observations of a batch at once."""
 
-    def __init__(self, state: StateGaussian, *, iterations: int, tolerance: float) -> None:
+    def __init__(
+        self,
+        state: StateGaussian,
+        *,
+        iterations: int,
+        tolerance: float,
+        range_model: RangeModel | None = None,
+    ) -> None:
         self._state = state
         self.iterations = iterations
         self.tolerance = tolerance
+        self._range = range_model or UnitRange()
 
     def __call__(
         self, obs: Observations, matched: Sequence[Association], landmarks: Sequence[int]
@@ -65,6 +74,7 @@ class IteratedUpdate:
         cols = [0, 1, 2]
         for j in landmarks:
             cols += [state.offset(j), state.offset(j) + 1]
+        cols += self._range.columns  # the range scale's entry, after the landmarks
         pc = state.columns(cols)  # (n, c)
         p_cc = pc[cols]
         rows = [a.index for a in matched]
@@ -79,12 +89,14 @@ class IteratedUpdate:
         w = np.zeros((n, 2 * k))
         full = x0
         for _ in range(self.iterations):
-            lm = np.column_stack([xc[3::2], xc[4::2]])
+            lm = np.column_stack([xc[3 : 3 + 2 * k : 2], xc[4 : 3 + 2 * k : 2]])
             zh, h_r, h_m = models.observe_many(xc[:3], lm)
+            zh, h_r, h_m, h_e = self._range.many(full, zh, h_r, h_m)
             h = np.zeros((2 * k, len(cols)))
             for t in range(k):
                 h[2 * t : 2 * t + 2, :3] = h_r[t]
                 h[2 * t : 2 * t + 2, 3 + 2 * t : 5 + 2 * t] = h_m[t]
+                h[2 * t : 2 * t + 2, 3 + 2 * k :] = h_e[t]
             y = z - zh
             y[:, 1] = wrap_angles(y[:, 1])
             dxc = xc - xc0

@@ -55,6 +55,7 @@ from scipy.stats import chi2
 
 from twinslam.ekf import models
 from twinslam.ekf.covariance import StateGaussian
+from twinslam.ekf.range_scale import RangeModel, UnitRange
 from twinslam.frontend.checks import require_positive
 from twinslam.frontend.consistency import (
     ConsistencyConfig,
@@ -103,12 +104,17 @@ class LostFilter:
     """
 
     def __init__(
-        self, monitor: ConsistencyConfig, config: LostConfig, state: StateGaussian
+        self,
+        monitor: ConsistencyConfig,
+        config: LostConfig,
+        state: StateGaussian,
+        range_model: RangeModel | None = None,
     ) -> None:
         self.config = config
         self.enabled = monitor.enabled
         self._monitor = ConsistencyMonitor(monitor, "nis")
         self._state = state
+        self._range = range_model or UnitRange()
 
     @property
     def lost(self) -> bool:
@@ -195,8 +201,9 @@ class LostFilter:
         n = len(landmarks)
         positions = np.array([x[st.offset(j) : st.offset(j) + 2] for j in landmarks])
         z, h_r, h_m = models.observe_many(x[:3], positions)
+        z, h_r, h_m, h_e = self._range.many(x, z, h_r, h_m)
         cols = [0, 1, 2]
-        h = np.zeros((2 * n, 3 + 2 * n))
+        h = np.zeros((2 * n, 3 + 2 * n + len(self._range.columns)))
         y = np.empty(2 * n)
         r = np.zeros((2 * n, 2 * n))
         for row, (a, j) in enumerate(zip(matched, landmarks, strict=True)):
@@ -204,11 +211,12 @@ class LostFilter:
             rows = slice(2 * row, 2 * row + 2)
             h[rows, :3] = h_r[row]
             h[rows, 3 + 2 * row : 5 + 2 * row] = h_m[row]
+            h[rows, 3 + 2 * n :] = h_e[row]
             i = a.index
             y[2 * row] = float(obs.range_m[i]) - float(z[row, 0])
             y[2 * row + 1] = wrap_angle(float(obs.bearing_rad[i]) - float(z[row, 1]))
             r[rows, rows] = obs.cov[i]
-        p = st.block(cols)
+        p = st.block(cols + list(self._range.columns))
         gate = float(chi2.ppf(self.config.joint_confidence, 2 * n))
 
         base = h @ p @ h.T + r

@@ -1,4 +1,5 @@
-"""The EKF's robot block: the pose alone, or the pose and the odometry calibration ``c = (k, b)``.
+"""The EKF's robot block: the pose, then the odometry calibration ``c = (k, b)`` and the range
+scale ``s`` where the filter carries them.
 
 The state is ``[x_r, m_1, m_2, ...]`` with the robot block ``x_r`` first.  Without calibration
 ``x_r = (x, y, theta)``; with it (``EkfConfig.odometry_calibration``) ``x_r = (x, y, theta, k,
@@ -23,6 +24,10 @@ steps that must agree with where re-observed landmarks put the robot.  Range and
 depend on ``c``: the measurement Jacobian has zero columns there, and every update of the
 filter, which touches only the pose's and a landmark's columns of ``H``, corrects ``c`` through
 its correlation with the pose (``Sigma H^T`` is full columns of ``Sigma``).
+
+The range scale ``s`` (``EkfConfig.range_scale_std``), when carried, is the robot block's last
+entry, constant like ``c`` (``F`` has an identity row and column for it, no process noise); the
+measurement model that uses it is :mod:`twinslam.ekf.range_scale`.
 
 The unobservable directions of planar SLAM, a translation of everything and a rotation about
 the origin, do not move ``c`` (a rigid motion changes neither the distances travelled nor the
@@ -54,6 +59,8 @@ class RobotBlock(Protocol):
     """What the filter's robot block holds beyond the pose, and how it moves."""
 
     dim: int
+    #: the state entry of the range scale, ``None`` when it is not carried
+    range_scale_index: int | None
 
     def prior(self, pose: FloatArray, pose_cov: FloatArray) -> tuple[FloatArray, FloatArray]:
         """The robot block's initial mean ``(dim,)`` and covariance ``(dim, dim)``."""
@@ -78,14 +85,48 @@ class RobotBlock(Protocol):
         ...
 
 
-class PoseOnly:
-    """The robot block is the pose: the EKF of Thrun, Burgard & Fox, *Probabilistic Robotics*,
-    2005, table 10.2, with the odometry taken as it is."""
+def _with_range_scale(
+    mean: FloatArray, cov: FloatArray, range_scale_std: float
+) -> tuple[FloatArray, FloatArray]:
+    """The robot block's prior with the range scale ``s ~ N(0, range_scale_std^2)`` appended
+    (``range_scale_std = 0``: as it is)."""
+    if range_scale_std == 0.0:
+        return mean, cov
+    d = len(mean)
+    out_mean = np.zeros(d + 1)
+    out_mean[:d] = mean
+    out_cov = np.zeros((d + 1, d + 1))
+    out_cov[:d, :d] = cov
+    out_cov[d, d] = range_scale_std**2
+    return out_mean, out_cov
 
-    dim = POSE_DIM
+
+def _embed(f: FloatArray, q: FloatArray, dim: int) -> tuple[FloatArray, FloatArray]:
+    """``F`` and ``Q`` of the leading entries, extended over ``dim`` entries whose trailing
+    ones are constant (identity in ``F``, no process noise)."""
+    k = len(f)
+    if k == dim:
+        return f, q
+    f_out = np.eye(dim)
+    f_out[:k, :k] = f
+    q_out = np.zeros((dim, dim))
+    q_out[:k, :k] = q
+    return f_out, q_out
+
+
+class PoseOnly:
+    """The robot block is the pose (and the range scale, with ``range_scale_std > 0``): the
+    EKF of Thrun, Burgard & Fox, *Probabilistic Robotics*, 2005, table 10.2, with the
+    odometry taken as it is."""
+
+    def __init__(self, range_scale_std: float = 0.0) -> None:
+        self.range_scale_std = range_scale_std
+        self.dim = POSE_DIM + (range_scale_std > 0)
+        self.range_scale_index = POSE_DIM if range_scale_std > 0 else None
 
     def prior(self, pose: FloatArray, pose_cov: FloatArray) -> tuple[FloatArray, FloatArray]:
-        return np.asarray(pose, dtype=np.float64), pose_cov
+        return _with_range_scale(np.asarray(pose, dtype=np.float64), pose_cov,
+                                 self.range_scale_std)
 
     def motion(
         self,
@@ -95,29 +136,37 @@ class PoseOnly:
         cov_u: FloatArray,
         lin: Linearisation,
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
-        new, f_x, f_u = models.motion(robot, delta)
-        f_x = lin.propagation(new, f_x)
-        return new, f_x, f_u @ cov_u @ f_u.T
+        pose, f_x, f_u = models.motion(robot[:POSE_DIM], delta)
+        f_x = lin.propagation(pose, f_x)
+        f, q = _embed(f_x, f_u @ cov_u @ f_u.T, self.dim)
+        if self.dim == POSE_DIM:
+            return pose, f, q
+        new = robot.copy()
+        new[:POSE_DIM] = pose
+        return new, f, q
 
     def estimate(self, robot: FloatArray, cov: FloatArray) -> CalibrationEstimate | None:
         return None
 
 
 class OdometryCalibrated:
-    """The robot block is the pose and ``c = (k, b)`` (module docstring)."""
+    """The robot block is the pose and ``c = (k, b)`` (and the range scale, with
+    ``range_scale_std > 0``; module docstring)."""
 
-    dim = POSE_DIM + 2
-
-    def __init__(self, config: OdometryCalibrationConfig) -> None:
+    def __init__(self, config: OdometryCalibrationConfig, range_scale_std: float = 0.0) -> None:
         self.config = config
+        self.range_scale_std = range_scale_std
+        self.dim = POSE_DIM + 2 + (range_scale_std > 0)
+        self.range_scale_index = POSE_DIM + 2 if range_scale_std > 0 else None
 
     def prior(self, pose: FloatArray, pose_cov: FloatArray) -> tuple[FloatArray, FloatArray]:
-        mean = np.zeros(self.dim)
+        d = POSE_DIM + 2
+        mean = np.zeros(d)
         mean[:POSE_DIM] = pose
-        cov = np.zeros((self.dim, self.dim))
+        cov = np.zeros((d, d))
         cov[:POSE_DIM, :POSE_DIM] = pose_cov
         cov[POSE_DIM:, POSE_DIM:] = self.config.prior_cov()
-        return mean, cov
+        return _with_range_scale(mean, cov, self.range_scale_std)
 
     def motion(
         self,
@@ -127,12 +176,12 @@ class OdometryCalibrated:
         cov_u: FloatArray,
         lin: Linearisation,
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
-        c = robot[POSE_DIM:]
+        c = robot[POSE_DIM : POSE_DIM + 2]
         u, du_dmeas, du_dc = calibrated_delta(delta, dt_s, c)
         pose, f_x, f_u = models.motion(robot[:POSE_DIM], u)
         f = np.eye(self.dim)
         f[:POSE_DIM, :POSE_DIM] = lin.propagation(pose, f_x)
-        f[:POSE_DIM, POSE_DIM:] = f_u @ du_dc
+        f[:POSE_DIM, POSE_DIM : POSE_DIM + 2] = f_u @ du_dc
         g = f_u @ du_dmeas
         q = np.zeros((self.dim, self.dim))
         q[:POSE_DIM, :POSE_DIM] = g @ cov_u @ g.T
@@ -145,6 +194,10 @@ class OdometryCalibrated:
         return CalibrationEstimate.from_gaussian(robot[c], cov[c, c], self.config)
 
 
-def make_robot_block(calibration: OdometryCalibrationConfig) -> RobotBlock:
-    """The robot block for ``EkfConfig.odometry_calibration``."""
-    return OdometryCalibrated(calibration) if calibration.enabled else PoseOnly()
+def make_robot_block(
+    calibration: OdometryCalibrationConfig, range_scale_std: float = 0.0
+) -> RobotBlock:
+    """The robot block for ``EkfConfig.odometry_calibration`` and ``EkfConfig.range_scale_std``."""
+    if calibration.enabled:
+        return OdometryCalibrated(calibration, range_scale_std)
+    return PoseOnly(range_scale_std)

@@ -57,6 +57,7 @@ from twinslam.ekf.linearisation import make_linearisation
 from twinslam.ekf.lost import LostFilter
 from twinslam.ekf.merging import DuplicateMerger
 from twinslam.ekf.mixture import AmbiguousUpdate, MixtureUpdate, RejectAmbiguous
+from twinslam.ekf.range_scale import make_range_model
 from twinslam.ekf.robot_block import make_robot_block
 from twinslam.frontend.association import AssociationPolicy, LandmarkBelief
 from twinslam.frontend.association.belief import LandmarkKinds
@@ -120,7 +121,8 @@ class EkfSlam:
         cov0 = check_pose_covariance(initial_cov, "EkfSlam initial_cov")
         self._policy = policy
         pose0 = initial_pose.as_array()
-        self._robot = make_robot_block(cfg.odometry_calibration)
+        self._robot = make_robot_block(cfg.odometry_calibration, cfg.range_scale_std)
+        self._range = make_range_model(self._robot.range_scale_index)
         robot0, robot_cov0 = self._robot.prior(pose0, cov0)
         self._state = StateGaussian(
             robot0, robot_cov0, capacity=cfg.initial_capacity, growth_factor=cfg.growth_factor
@@ -129,7 +131,12 @@ class EkfSlam:
         # the update of the matched observations: all of a batch iterated jointly, or one at a
         # time with the poorly linearised ones iterated (ekf/close_landmarks.py)
         self._matched: IteratedUpdate | CloseLandmarkRule = (
-            IteratedUpdate(self._state, iterations=cfg.iterations, tolerance=cfg.iteration_tol)
+            IteratedUpdate(
+                self._state,
+                iterations=cfg.iterations,
+                tolerance=cfg.iteration_tol,
+                range_model=self._range,
+            )
             if cfg.iterations > 1
             else CloseLandmarkRule(
                 self._state,
@@ -141,6 +148,7 @@ class EkfSlam:
                 ),
                 iterations=cfg.close_iterations,
                 tolerance=cfg.iteration_tol,
+                range_model=self._range,
             )
         )
         # the mixture update serves the filter's own unknown-association policy only
@@ -162,7 +170,7 @@ class EkfSlam:
             else None
         )
         # the consistency monitor and what the filter does when it is lost (ekf/lost.py)
-        self._lost = LostFilter(cfg.consistency, cfg.lost, self._state)
+        self._lost = LostFilter(cfg.consistency, cfg.lost, self._state, self._range)
         self._ids: list[int] = []
         self._index_of: dict[int, int] = {}
         self._kinds = LandmarkKinds()
@@ -191,8 +199,10 @@ class EkfSlam:
         counts (e.g. the joint searches cut short), and the odometry calibration's estimate
         when it is carried (:meth:`calibration`)."""
         calibration = self.calibration()
+        scale = self.range_scale()
         return {
             **(calibration.as_dict() if calibration is not None else {}),
+            **({"range_scale": scale[0], "range_scale_std": scale[1]} if scale else {}),
             **self._ambiguous.diagnostics(),
             **diagnostics_of(self._matched),
             **diagnostics_of(self._policy),
@@ -210,6 +220,14 @@ class EkfSlam:
         st = self._state
         d = st.robot_dim
         return self._robot.estimate(st.mean[:d], st.robot_full())
+
+    def range_scale(self) -> tuple[float, float] | None:
+        """The range scale ``s`` and its standard deviation now, or ``None`` when the filter
+        does not carry it (``EkfConfig.range_scale_std``, :mod:`twinslam.ekf.range_scale`)."""
+        i = self._robot.range_scale_index
+        if i is None:
+            return None
+        return float(self._state.mean[i]), math.sqrt(max(self._state.variance(i), 0.0))
 
     @property
     def dim(self) -> int:
@@ -257,6 +275,8 @@ class EkfSlam:
         positions = x[st.robot_dim :].reshape(m, 2).copy()
         z, h_r, h_m = models.observe_many(x[:3], positions)
         h_r, h_m = self._lin.measurements(x[:3], h_r, h_m)
+        z, h_r, h_m, h_e = self._range.many(x, z, h_r, h_m)
+        extra = list(self._range.columns)
         p_rr = st.robot_block()
         p_rm = st.robot_cross().reshape(m, 2, 3).transpose(0, 2, 1)  # (m, 3, 2), from P_mr
         p_mm = st.landmark_blocks()
@@ -264,6 +284,12 @@ class EkfSlam:
         h_m_t = h_m.transpose(0, 2, 1)
         cross = h_r @ p_rm @ h_m_t
         hph = h_r @ p_rr @ h_r_t + cross + cross.transpose(0, 2, 1) + h_m @ p_mm @ h_m_t
+        if extra:  # the range scale's terms: H_e P_ee H_e^T and its cross terms
+            p_e = st.columns(extra)  # (n, e)
+            h_e_t = h_e.transpose(0, 2, 1)
+            p_me = p_e[st.robot_dim :].reshape(m, 2, len(extra))
+            cross_e = (h_r @ p_e[:3] + h_m @ p_me) @ h_e_t
+            hph += h_e @ p_e[extra] @ h_e_t + cross_e + cross_e.transpose(0, 2, 1)
         hph = 0.5 * (hph + hph.transpose(0, 2, 1))
         if m and not np.all(hph[:, (0, 1), (0, 1)] >= 0.0):
             # a broken covariance must stop the filter here: a policy would only see no match
@@ -280,12 +306,13 @@ class EkfSlam:
                     raise EkfError(f"joint_hph: landmark index {i} outside 0..{m - 1}")
             k = len(idx)
             cols = [0, 1, 2]
-            h = np.zeros((2 * k, 3 + 2 * k))
+            h = np.zeros((2 * k, 3 + 2 * k + len(extra)))
             for row, i in enumerate(idx):
                 cols += [st.offset(i), st.offset(i) + 1]
                 h[2 * row : 2 * row + 2, :3] = h_r[i]
                 h[2 * row : 2 * row + 2, 3 + 2 * row : 5 + 2 * row] = h_m[i]
-            out: FloatArray = h @ st.block(cols) @ h.T
+                h[2 * row : 2 * row + 2, 3 + 2 * k :] = h_e[i]
+            out: FloatArray = h @ st.block(cols + extra) @ h.T
             return 0.5 * (out + out.T)
 
         ids = self.landmark_ids
@@ -488,14 +515,15 @@ class EkfSlam:
         dx, dy = float(x[a]) - px, float(x[a + 1]) - py
         q = max(dx * dx + dy * dy, models.MIN_SQUARED_RANGE_M2)
         r = math.sqrt(q)
-        h = self._lin.measurement(j, dx, dy, q, r)
-        cols = [0, 1, 2, a, a + 1]
-        pht = st.landmark_columns(a) @ h.T  # (n, 2) = Sigma H^T
+        h, r_pred = self._range.one(x, self._lin.measurement(j, dx, dy, q, r), r)
+        extra = self._range.columns
+        cols = [0, 1, 2, a, a + 1, *extra]
+        pht = st.landmark_columns(a, extra) @ h.T  # (n, 2) = Sigma H^T
         s = h @ pht[cols] + obs.cov[i]  # H Sigma_cc H^T + R
         s = 0.5 * (s + s.T)
         y = np.array(
             [
-                float(obs.range_m[i]) - r,
+                float(obs.range_m[i]) - r_pred,
                 wrap_angle(float(obs.bearing_rad[i]) - (math.atan2(dy, dx) - th)),
             ]
         )
@@ -518,13 +546,20 @@ class EkfSlam:
 
         st = self._state
         n = st.dim
-        mean, g_r, g_z = models.inverse_observe(
-            st.mean[:3], float(obs.range_m[i]), float(obs.bearing_rad[i])
+        mean, g_r, g_z, g_e = self._range.inverse(
+            st.mean, float(obs.range_m[i]), float(obs.bearing_rad[i])
         )
         g_r = self._lin.augmentation(mean, g_r)
         if self.config.landmark_init == "inverse":
             p_mm = g_r @ st.robot_block() @ g_r.T + g_z @ obs.cov[i] @ g_z.T
-            st.append_landmark(mean, g_r @ st.robot_rows(), 0.5 * (p_mm + p_mm.T))
+            cross = g_r @ st.robot_rows()
+            extra = list(self._range.columns)
+            if extra:  # the range scale's column of the inverse model, G_e
+                p_e = st.columns(extra)  # (n, e)
+                cross += g_e @ p_e.T
+                p_re = g_r @ p_e[:3] @ g_e.T
+                p_mm += g_e @ p_e[extra] @ g_e.T + p_re + p_re.T
+            st.append_landmark(mean, cross, 0.5 * (p_mm + p_mm.T))
         else:
             v = self.config.placeholder_variance_m2
             st.append_landmark(mean, np.zeros((2, n)), v * np.eye(2))
