@@ -79,7 +79,8 @@ def test_update_equals_the_dense_update_of_the_scaled_range(
     x, p = ekf.state, ekf.covariance
     assert ekf.dim == d + 6
     s_now, s_std = ekf.range_scale() or (math.nan, math.nan)
-    assert abs(s_now) > 1e-3 and s_std < 0.05  # off zero: the (1 + s) factors are exercised
+    assert abs(s_now) > 1e-3  # off zero: the (1 + s) factors are exercised
+    assert s_std < 0.05
     z = np.array([1.04, -0.55])
     r = np.diag([0.03**2, 0.02**2])
     j = int(np.flatnonzero(ekf.landmark_ids == 7)[0])
