@@ -94,7 +94,8 @@ def test_update_equals_the_dense_update_of_the_scaled_range(
     belief = ekf.belief()
     np.testing.assert_allclose(belief.predicted[j], _h(x, a, si), atol=1e-12)
     np.testing.assert_allclose(belief.hph[j], h @ p @ h.T, rtol=1e-6, atol=1e-12)
-    np.testing.assert_allclose(belief.joint_hph([j])[0:2, 0:2], h @ p @ h.T, rtol=1e-6)
+    assert belief.joint_hph is not None
+    np.testing.assert_allclose(belief.joint_hph([j]), h @ p @ h.T, rtol=1e-6)
     report = ekf.update(_obs([float(z[0])], [float(z[1])], [7], 10**9))
     (outcome,) = report.outcomes
     assert outcome.innovation is not None
