@@ -476,6 +476,9 @@ class BackendResult:
     #: consistency monitor)
     episodes: int | None = None
     created_in_episode: int | None = None
+    #: the calibration the back end estimated (``odometry_scale``, ``turn_rate_bias_rad_s``,
+    #: ``range_scale`` of its diagnostics, where it carries them)
+    calibration: dict[str, float] = dataclasses.field(default_factory=dict)
 
 
 def created_during_episodes(run_: Any, end_ns: int) -> tuple[int | None, int | None]:
@@ -594,6 +597,10 @@ def backend_result(
         failed_updates=len(run_.rejected_updates),
         episodes=episodes,
         created_in_episode=created,
+        calibration={
+            k: float(v) for k, v in run_.diagnostics.items()
+            if k in ("odometry_scale", "turn_rate_bias_rad_s", "range_scale")
+        },
     )
 
 
@@ -809,7 +816,8 @@ def section_backends(
                 f"right {_fmt(100 * res.correct_fraction, 1)} %  "
                 f"x{res.real_time_factor:.0f} real time  failed updates {res.failed_updates}"
                 f"  episodes {_count(res.episodes)} (new landmarks in them "
-                f"{_count(res.created_in_episode)})",
+                f"{_count(res.created_in_episode)})"
+                + "".join(f"  {k} {v:+.4f}" for k, v in res.calibration.items()),
                 flush=True,
             )
     print()
