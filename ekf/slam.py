@@ -5,12 +5,13 @@ Robotics*, 2005, section 10.3, table 10.2), with a body-frame odometry increment
 velocity command and the correspondence test delegated to the front end's association policy.
 State and covariance, map frame, metres and radians::
 
-    mu = [x, y, theta, (k, b,) m1_x, m1_y, m2_x, m2_y, ...],     Sigma: (d + 2m) x (d + 2m)
+    mu = [x, y, theta, (k, b,) (s,) m1_x, m1_y, m2_x, m2_y, ...],     Sigma: (d + 2m) x (d + 2m)
 
-The robot block is the pose, ``d = 3``, or the pose and the odometry calibration ``c = (k, b)``
-(``EkfConfig.odometry_calibration``, ``d = 5``; :mod:`twinslam.ekf.robot_block`, which owns the
-prediction of the whole block); :class:`~twinslam.ekf.covariance.StateGaussian` says where each
-landmark sits.
+The robot block (``d`` entries) is the pose, then, where the filter carries them, the odometry
+calibration ``c = (k, b)`` (``EkfConfig.odometry_calibration``) and the range scale ``s``
+(``EkfConfig.range_scale_std``); :mod:`twinslam.ekf.robot_block` owns the prediction of the
+whole block, :mod:`twinslam.ekf.range_scale` the measurement's dependence on ``s``, and
+:class:`~twinslam.ekf.covariance.StateGaussian` says where each landmark sits.
 
 Each cycle:
 
@@ -241,7 +242,7 @@ class EkfSlam:
 
     @property
     def state(self) -> FloatArray:
-        """A copy of the state vector ``[x, y, theta, (k, b,) m1_x, m1_y, ...]``."""
+        """A copy of the state vector ``[x, y, theta, (k, b,) (s,) m1_x, m1_y, ...]``."""
         return self._state.mean.copy()
 
     @property
