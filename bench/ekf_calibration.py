@@ -11,12 +11,11 @@ Per dataset and robot, one EKF pass (``twinslam run --mrclam DIR --robot N`` wit
 and ``ekf.odometry_calibration`` set from ``--scale-std`` / ``--bias-std``, over ``--params``)
 prints the final ``k +/- std`` and ``b +/- std`` (:meth:`twinslam.ekf.slam.EkfSlam.calibration`).
 Where Vicon poses exist it also prints the reference a ground-truth fit gives (a bench figure,
-never a run's input): over consecutive ``--window-s`` windows of the truth span, the distance
-and heading change of the velocity odometry (dead reckoning of the logged commands) against
-those of Vicon at the same stamps, ``k = sum(d_true d_odom) / sum(d_odom^2) - 1`` (least
-squares of ``d_true = (1 + k) d_odom``) and ``b = sum(dtheta_odom - dtheta_true) / sum(T)``
-(the model of :mod:`twinslam.frontend.odometry_calibration`).  Path lengths are taken between
-poses ``--sample-s`` apart.
+never a run's input): the velocity odometry (dead reckoning of the logged commands, re-stamped by
+the configured ``conditioning.odometry_latency_s``) and Vicon, both sampled every ``--window-s``
+seconds; their body-frame increments between samples give ``k`` by least squares of
+``d_true = (1 + k) d_odom`` over the translations and ``b = sum(dtheta_odom - dtheta_true) /
+T`` over the span (the model of :mod:`twinslam.frontend.odometry_calibration`).
 """
 
 from __future__ import annotations
@@ -56,12 +55,8 @@ def estimate(
     return dict(run_.diagnostics)
 
 
-def path_length(xy: FloatArray) -> float:
-    return float(np.sum(np.hypot(*np.diff(xy, axis=0).T)))
-
-
 def vicon_reference(
-    data: Path, robot: int, params: Path | None, window_s: float, sample_s: float
+    data: Path, robot: int, params: Path | None, window_s: float
 ) -> tuple[float, float] | None:
     """``(k, b)`` of the robot's velocity odometry against Vicon (module docstring), or
     ``None`` without robot ground truth."""
@@ -72,28 +67,31 @@ def vicon_reference(
     config = run_configuration(data, robot, params)
     assert config.noise.velocity is not None
     dead = dead_reckoning(rec, config.noise.velocity)
-    odom_ns = np.array([p.stamp_ns for p in dead], dtype=np.int64)
+    # the logged commands lead the motion by the configured latency: compare like with like
+    latency_ns = round(config.conditioning.odometry_latency_s * 1e9)
+    odom_ns = np.array([p.stamp_ns for p in dead], dtype=np.int64) + latency_ns
     odom = np.array([[p.pose.x, p.pose.y, p.pose.theta] for p in dead])
     odom[:, 2] = np.unwrap(odom[:, 2])
-    truth = Truth.of(rec)
     lo, hi = span
-    step_ns = round(sample_s * 1e9)
-    per = round(window_s / sample_s)
-    stamps = np.arange(lo, hi, step_ns, dtype=np.int64)
+    stamps = np.arange(max(lo, int(odom_ns[0])), hi, round(window_s * 1e9), dtype=np.int64)
     t0 = odom_ns[0]
     at = (stamps - t0).astype(np.float64)
-    o = np.column_stack([np.interp(at, (odom_ns - t0).astype(np.float64), odom[:, i])
-                         for i in range(3)])
-    t = truth.at(stamps)
-    num = den = turn = time_s = 0.0
-    for a in range(0, len(stamps) - per, per):
-        w = slice(a, a + per + 1)
-        d_o, d_t = path_length(o[w, :2]), path_length(t[w, :2])
-        num += d_t * d_o
-        den += d_o * d_o
-        turn += (o[a + per, 2] - o[a, 2]) - (t[a + per, 2] - t[a, 2])
-        time_s += window_s
-    return num / den - 1.0, turn / time_s
+    o = np.column_stack(
+        [np.interp(at, (odom_ns - t0).astype(np.float64), odom[:, i]) for i in range(3)]
+    )
+    t = Truth.of(rec).at(stamps)
+    d_o, d_t = body_increments(o), body_increments(t)
+    k = float(np.sum(d_t[:, :2] * d_o[:, :2]) / np.sum(d_o[:, :2] ** 2)) - 1.0
+    b = float(np.sum(d_o[:, 2] - d_t[:, 2])) / (window_s * len(d_o))
+    return k, b
+
+
+def body_increments(xyt: FloatArray) -> FloatArray:
+    """``(dx, dy, dtheta)`` between consecutive poses, the translation in the frame of the
+    first pose of each pair (headings unwrapped)."""
+    d = np.diff(xyt, axis=0)
+    c, s = np.cos(xyt[:-1, 2]), np.sin(xyt[:-1, 2])
+    return np.column_stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], d[:, 2]])
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -104,8 +102,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--scale-std", type=float, default=0.05)
     parser.add_argument("--bias-std", type=float, default=0.02)
     parser.add_argument("--params", type=Path, default=None)
-    parser.add_argument("--window-s", type=float, default=10.0)
-    parser.add_argument("--sample-s", type=float, default=0.5)
+    parser.add_argument("--window-s", type=float, default=1.0)
+    parser.add_argument(
+        "--reference-only", action="store_true", help="the Vicon reference alone, no EKF pass"
+    )
     parser.add_argument("--workers", type=int, default=1)
     args = parser.parse_args(argv)
     calibration = {"scale_std": args.scale_std, "turn_rate_bias_std": args.bias_std}
@@ -115,20 +115,27 @@ def main(argv: Sequence[str] | None = None) -> int:
     spawn = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(args.workers, mp_context=spawn, max_tasks_per_child=1) as pool:
         jobs = [
-            (data, n, pool.submit(estimate, data, n, args.association, calibration, args.params))
+            (
+                data,
+                n,
+                None if args.reference_only
+                else pool.submit(estimate, data, n, args.association, calibration, args.params),
+            )
             for data in args.data
             for n in (args.robots or mrclam_robots(data))
         ]
         for data, n, future in jobs:
-            d = future.result()
-            ref = vicon_reference(data, n, args.params, args.window_s, args.sample_s)
+            ref = vicon_reference(data, n, args.params, args.window_s)
             vk, vb = ("-", "-") if ref is None else (f"{ref[0]:+.4f}", f"{ref[1]:+.5f}")
-            print(
-                f"{data.name:16s} {n:5d} {d['odometry_scale']:+8.4f} "
-                f"{d['odometry_scale_std']:7.4f} {d['turn_rate_bias_rad_s']:+9.5f} "
-                f"{d['turn_rate_bias_std_rad_s']:7.5f} {vk:>8s} {vb:>9s}",
-                flush=True,
-            )
+            if future is None:
+                est = f"{'-':>8s} {'-':>7s} {'-':>9s} {'-':>7s}"
+            else:
+                d = future.result()
+                est = (
+                    f"{d['odometry_scale']:+8.4f} {d['odometry_scale_std']:7.4f} "
+                    f"{d['turn_rate_bias_rad_s']:+9.5f} {d['turn_rate_bias_std_rad_s']:7.5f}"
+                )
+            print(f"{data.name:16s} {n:5d} {est} {vk:>8s} {vb:>9s}", flush=True)
     return 0
 
 
