@@ -11,6 +11,7 @@ from twinslam.ekf.lost import LostConfig
 from twinslam.frontend.checks import require_choice, require_nonnegative, require_positive
 from twinslam.frontend.consistency import ConsistencyConfig
 from twinslam.frontend.errors import ConfigError
+from twinslam.frontend.odometry_calibration import OdometryCalibrationConfig
 
 _JACOBIANS = ("current", "first_estimates", "observability_constrained")
 
@@ -89,6 +90,20 @@ class EkfConfig:
     - ``lost``: what the filter does during an episode (:mod:`twinslam.ekf.lost`: inflate the
       robot's covariance, withhold new landmarks, apply a batch's matches only when jointly
       compatible).
+    - ``odometry_calibration``: the odometry's scale error and turn-rate bias ``c = (k, b)``
+      carried in the state beside the pose, with its prior (both standard deviations ``0``,
+      the default: not carried, the odometry taken as it is;
+      :mod:`twinslam.frontend.odometry_calibration` for the model,
+      :mod:`twinslam.ekf.robot_block` for the filter).  Use it where the odometry's wheel
+      radius or command scale and its turn-rate offset are not known for the robot at hand;
+      the estimate and its standard deviations go to ``metrics.json``
+      (:meth:`EkfSlam.diagnostics`).
+    - ``range_scale_std``: above 0, the filter also carries the range scale ``s`` (every
+      range is ``(1 + s)`` times the true one; prior ``N(0, range_scale_std^2)``, constant
+      over the run; :mod:`twinslam.ekf.range_scale`), the online form of the graph's
+      ``batch_range_scale_std``.  Use it where the landmark sensor's range calibration is not
+      known for the robot at hand; the estimate goes to ``metrics.json`` (``range_scale``,
+      ``range_scale_std``).  ``0`` (default): the ranges as they are.
     """
 
     landmark_init: Literal["inverse", "placeholder"] = "inverse"
@@ -107,6 +122,10 @@ class EkfConfig:
     merge_gate_d2: float | None = 13.8
     consistency: ConsistencyConfig = field(default_factory=ConsistencyConfig)
     lost: LostConfig = field(default_factory=LostConfig)
+    odometry_calibration: OdometryCalibrationConfig = field(
+        default_factory=OdometryCalibrationConfig
+    )
+    range_scale_std: float = 0.0
 
     def __post_init__(self) -> None:
         require_choice("ekf", "landmark_init", self.landmark_init, ("inverse", "placeholder"))
@@ -118,7 +137,9 @@ class EkfConfig:
             close_ratio=self.close_ratio,
         )
         require_positive("ekf", allow_inf=True, ambiguous_max_extent_m=self.ambiguous_max_extent_m)
-        require_nonnegative("ekf", ambiguous_radius_m=self.ambiguous_radius_m)
+        require_nonnegative(
+            "ekf", ambiguous_radius_m=self.ambiguous_radius_m, range_scale_std=self.range_scale_std
+        )
         if self.merge_gate_d2 is not None:
             require_positive("ekf", merge_gate_d2=self.merge_gate_d2)
         for name in ("initial_capacity", "iterations", "close_iterations"):

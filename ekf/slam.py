@@ -5,7 +5,13 @@ Robotics*, 2005, section 10.3, table 10.2), with a body-frame odometry increment
 velocity command and the correspondence test delegated to the front end's association policy.
 State and covariance, map frame, metres and radians::
 
-    mu = [x, y, theta, m1_x, m1_y, m2_x, m2_y, ...],     Sigma: (3 + 2m) x (3 + 2m)
+    mu = [x, y, theta, (k, b,) (s,) m1_x, m1_y, m2_x, m2_y, ...],     Sigma: (d + 2m) x (d + 2m)
+
+The robot block (``d`` entries) is the pose, then, where the filter carries them, the odometry
+calibration ``c = (k, b)`` (``EkfConfig.odometry_calibration``) and the range scale ``s``
+(``EkfConfig.range_scale_std``); :mod:`twinslam.ekf.robot_block` owns the prediction of the
+whole block, :mod:`twinslam.ekf.range_scale` the measurement's dependence on ``s``, and
+:class:`~twinslam.ekf.covariance.StateGaussian` says where each landmark sits.
 
 Each cycle:
 
@@ -29,7 +35,7 @@ ambiguous observations (:mod:`twinslam.ekf.mixture`).  The storage of ``mu`` and
 (growable buffers, ``Sigma`` in its lower triangle) is
 :class:`twinslam.ekf.covariance.StateGaussian`.
 
-Cost with ``n = 3 + 2m``: a prediction O(n) (only the robot rows change); a matched observation
+Cost with ``n = d + 2m``: a prediction O(n) (only the robot rows change); a matched observation
 O(n) for ``S`` and ``Sigma H^T`` (``H`` has five non-zero columns) and O(n^2) for the rank-2
 downdate of ``Sigma``, done in place; a new landmark O(n).
 """
@@ -52,6 +58,8 @@ from twinslam.ekf.linearisation import make_linearisation
 from twinslam.ekf.lost import LostFilter
 from twinslam.ekf.merging import DuplicateMerger
 from twinslam.ekf.mixture import AmbiguousUpdate, MixtureUpdate, RejectAmbiguous
+from twinslam.ekf.range_scale import make_range_model
+from twinslam.ekf.robot_block import make_robot_block
 from twinslam.frontend.association import AssociationPolicy, LandmarkBelief
 from twinslam.frontend.association.belief import LandmarkKinds
 from twinslam.frontend.association.duplicates import merge_diagnostics
@@ -59,6 +67,7 @@ from twinslam.frontend.backend import diagnostics_of
 from twinslam.frontend.checks import require_finite, require_positive
 from twinslam.frontend.consistency import ConsistencyRecord
 from twinslam.frontend.lines import HeadingObservation
+from twinslam.frontend.odometry_calibration import CalibrationEstimate
 from twinslam.frontend.se2 import Pose2, wrap_angle
 from twinslam.frontend.types import (
     Association,
@@ -113,14 +122,22 @@ class EkfSlam:
         cov0 = check_pose_covariance(initial_cov, "EkfSlam initial_cov")
         self._policy = policy
         pose0 = initial_pose.as_array()
+        self._robot = make_robot_block(cfg.odometry_calibration, cfg.range_scale_std)
+        self._range = make_range_model(self._robot.range_scale_index)
+        robot0, robot_cov0 = self._robot.prior(pose0, cov0)
         self._state = StateGaussian(
-            pose0, cov0, capacity=cfg.initial_capacity, growth_factor=cfg.growth_factor
+            robot0, robot_cov0, capacity=cfg.initial_capacity, growth_factor=cfg.growth_factor
         )
         self._lin = make_linearisation(cfg.jacobians, pose0)
         # the update of the matched observations: all of a batch iterated jointly, or one at a
         # time with the poorly linearised ones iterated (ekf/close_landmarks.py)
         self._matched: IteratedUpdate | CloseLandmarkRule = (
-            IteratedUpdate(self._state, iterations=cfg.iterations, tolerance=cfg.iteration_tol)
+            IteratedUpdate(
+                self._state,
+                iterations=cfg.iterations,
+                tolerance=cfg.iteration_tol,
+                range_model=self._range,
+            )
             if cfg.iterations > 1
             else CloseLandmarkRule(
                 self._state,
@@ -132,6 +149,7 @@ class EkfSlam:
                 ),
                 iterations=cfg.close_iterations,
                 tolerance=cfg.iteration_tol,
+                range_model=self._range,
             )
         )
         # the mixture update serves the filter's own unknown-association policy only
@@ -153,7 +171,7 @@ class EkfSlam:
             else None
         )
         # the consistency monitor and what the filter does when it is lost (ekf/lost.py)
-        self._lost = LostFilter(cfg.consistency, cfg.lost, self._state)
+        self._lost = LostFilter(cfg.consistency, cfg.lost, self._state, self._range)
         self._ids: list[int] = []
         self._index_of: dict[int, int] = {}
         self._kinds = LandmarkKinds()
@@ -178,9 +196,14 @@ class EkfSlam:
 
     def diagnostics(self) -> Mapping[str, float]:
         """``{"mixture_updates": n}`` when the mixture update is on, ``{"close_iterated": n}``
-        (observations the close-landmark rule iterated), and the association policy's own
-        counts (e.g. the joint searches cut short)."""
+        (observations the close-landmark rule iterated), the association policy's own
+        counts (e.g. the joint searches cut short), and the odometry calibration's estimate
+        when it is carried (:meth:`calibration`)."""
+        calibration = self.calibration()
+        scale = self.range_scale()
         return {
+            **(calibration.as_dict() if calibration is not None else {}),
+            **({"range_scale": scale[0], "range_scale_std": scale[1]} if scale else {}),
             **self._ambiguous.diagnostics(),
             **diagnostics_of(self._matched),
             **diagnostics_of(self._policy),
@@ -192,9 +215,24 @@ class EkfSlam:
         (:class:`~twinslam.frontend.consistency.ConsistencyReport`)."""
         return self._lost.record()
 
+    def calibration(self) -> CalibrationEstimate | None:
+        """The odometry calibration ``(k, b)`` and its standard deviations now, or ``None``
+        when the filter does not carry it (``EkfConfig.odometry_calibration``)."""
+        st = self._state
+        d = st.robot_dim
+        return self._robot.estimate(st.mean[:d], st.robot_full())
+
+    def range_scale(self) -> tuple[float, float] | None:
+        """The range scale ``s`` and its standard deviation now, or ``None`` when the filter
+        does not carry it (``EkfConfig.range_scale_std``, :mod:`twinslam.ekf.range_scale`)."""
+        i = self._robot.range_scale_index
+        if i is None:
+            return None
+        return float(self._state.mean[i]), math.sqrt(max(self._state.variance(i), 0.0))
+
     @property
     def dim(self) -> int:
-        """Length of the state vector, ``3 + 2 m``."""
+        """Length of the state vector, ``d + 2 m`` (``d``: the robot block's entries)."""
         return self._state.dim
 
     @property
@@ -204,7 +242,7 @@ class EkfSlam:
 
     @property
     def state(self) -> FloatArray:
-        """A copy of the state vector ``[x, y, theta, m1_x, m1_y, ...]``."""
+        """A copy of the state vector ``[x, y, theta, (k, b,) (s,) m1_x, m1_y, ...]``."""
         return self._state.mean.copy()
 
     @property
@@ -214,7 +252,8 @@ class EkfSlam:
 
     @property
     def landmark_ids(self) -> IntArray:
-        """Ids in state order (landmark ``k`` occupies state entries ``3 + 2k, 4 + 2k``)."""
+        """Ids in state order (landmark ``k`` occupies state entries ``d + 2k, d + 2k + 1``,
+        ``d`` the robot block's entries)."""
         return np.array(self._ids, dtype=np.int64)
 
     def pose(self) -> Pose2:
@@ -234,9 +273,11 @@ class EkfSlam:
         st = self._state
         m = st.landmarks
         x = st.mean
-        positions = x[3:].reshape(m, 2).copy()
+        positions = x[st.robot_dim :].reshape(m, 2).copy()
         z, h_r, h_m = models.observe_many(x[:3], positions)
         h_r, h_m = self._lin.measurements(x[:3], h_r, h_m)
+        z, h_r, h_m, h_e = self._range.many(x, z, h_r, h_m)
+        extra = list(self._range.columns)
         p_rr = st.robot_block()
         p_rm = st.robot_cross().reshape(m, 2, 3).transpose(0, 2, 1)  # (m, 3, 2), from P_mr
         p_mm = st.landmark_blocks()
@@ -244,6 +285,12 @@ class EkfSlam:
         h_m_t = h_m.transpose(0, 2, 1)
         cross = h_r @ p_rm @ h_m_t
         hph = h_r @ p_rr @ h_r_t + cross + cross.transpose(0, 2, 1) + h_m @ p_mm @ h_m_t
+        if extra:  # the range scale's terms: H_e P_ee H_e^T and its cross terms
+            p_e = st.columns(extra)  # (n, e)
+            h_e_t = h_e.transpose(0, 2, 1)
+            p_me = p_e[st.robot_dim :].reshape(m, 2, len(extra))
+            cross_e = (h_r @ p_e[:3] + h_m @ p_me) @ h_e_t
+            hph += h_e @ p_e[extra] @ h_e_t + cross_e + cross_e.transpose(0, 2, 1)
         hph = 0.5 * (hph + hph.transpose(0, 2, 1))
         if m and not np.all(hph[:, (0, 1), (0, 1)] >= 0.0):
             # a broken covariance must stop the filter here: a policy would only see no match
@@ -260,12 +307,13 @@ class EkfSlam:
                     raise EkfError(f"joint_hph: landmark index {i} outside 0..{m - 1}")
             k = len(idx)
             cols = [0, 1, 2]
-            h = np.zeros((2 * k, 3 + 2 * k))
+            h = np.zeros((2 * k, 3 + 2 * k + len(extra)))
             for row, i in enumerate(idx):
-                cols += [3 + 2 * i, 4 + 2 * i]
+                cols += [st.offset(i), st.offset(i) + 1]
                 h[2 * row : 2 * row + 2, :3] = h_r[i]
                 h[2 * row : 2 * row + 2, 3 + 2 * row : 5 + 2 * row] = h_m[i]
-            out: FloatArray = h @ st.block(cols) @ h.T
+                h[2 * row : 2 * row + 2, 3 + 2 * k :] = h_e[i]
+            out: FloatArray = h @ st.block(cols + extra) @ h.T
             return 0.5 * (out + out.T)
 
         ids = self.landmark_ids
@@ -288,7 +336,10 @@ class EkfSlam:
 
         ``mu_r <- mu_r (+) delta``; ``Sigma_rr <- F_x Sigma_rr F_x^T + F_u Sigma_u F_u^T`` with
         ``Sigma_u`` the step's own covariance (from the front end's wheel or velocity noise
-        model: no tuned process noise); ``Sigma_rm <- F_x Sigma_rm``.  O(n).
+        model: no tuned process noise); ``Sigma_rm <- F_x Sigma_rm``.  O(n).  With the odometry
+        calibration the increment is first corrected by it over the step's span
+        ``dt = (stamp_ns - prev_stamp_ns) / 1e9`` and ``F_x`` gains its columns
+        (:mod:`twinslam.ekf.robot_block`).
         """
         delta = step.delta.as_array()
         if not np.all(np.isfinite(delta)):
@@ -310,11 +361,13 @@ class EkfSlam:
 
         if not self._trajectory:
             self._record(step.prev_stamp_ns)
-        x = self._state.mean
-        new, f_x, f_u = models.motion(x[:3], delta)
-        f_x = self._lin.propagation(new, f_x)
-        x[:3] = new
-        self._state.propagate_robot(f_x, f_u @ cov_u @ f_u.T)
+        st = self._state
+        x = st.mean
+        d = st.robot_dim
+        dt_s = (step.stamp_ns - step.prev_stamp_ns) / 1e9
+        new, f, q = self._robot.motion(x[:d], delta, dt_s, cov_u, self._lin)
+        x[:d] = new
+        st.propagate_robot(f, q)
         self._odom_pose = step.odom_pose
         self._stamp_ns = step.stamp_ns
         self._version += 1
@@ -413,7 +466,7 @@ class EkfSlam:
             pose=pose,
             pose_cov=st.robot_block(),
             landmark_ids=self.landmark_ids,
-            landmarks=st.mean[3:].reshape(st.landmarks, 2).copy(),
+            landmarks=st.mean[st.robot_dim :].reshape(st.landmarks, 2).copy(),
             landmark_covs=st.landmark_blocks(),
             map_to_odom=pose @ self._odom_pose.inverse(),
             landmark_kinds=self._kinds.of(self._ids),
@@ -458,19 +511,20 @@ class EkfSlam:
         """
         st = self._state
         x = st.mean
-        a = 3 + 2 * j
+        a = st.offset(j)
         px, py, th = float(x[0]), float(x[1]), float(x[2])
         dx, dy = float(x[a]) - px, float(x[a + 1]) - py
         q = max(dx * dx + dy * dy, models.MIN_SQUARED_RANGE_M2)
         r = math.sqrt(q)
-        h = self._lin.measurement(j, dx, dy, q, r)
-        cols = [0, 1, 2, a, a + 1]
-        pht = st.landmark_columns(a) @ h.T  # (n, 2) = Sigma H^T
+        h, r_pred = self._range.one(x, self._lin.measurement(j, dx, dy, q, r), r)
+        extra = self._range.columns
+        cols = [0, 1, 2, a, a + 1, *extra]
+        pht = st.landmark_columns(a, extra) @ h.T  # (n, 2) = Sigma H^T
         s = h @ pht[cols] + obs.cov[i]  # H Sigma_cc H^T + R
         s = 0.5 * (s + s.T)
         y = np.array(
             [
-                float(obs.range_m[i]) - r,
+                float(obs.range_m[i]) - r_pred,
                 wrap_angle(float(obs.bearing_rad[i]) - (math.atan2(dy, dx) - th)),
             ]
         )
@@ -493,13 +547,20 @@ class EkfSlam:
 
         st = self._state
         n = st.dim
-        mean, g_r, g_z = models.inverse_observe(
-            st.mean[:3], float(obs.range_m[i]), float(obs.bearing_rad[i])
+        mean, g_r, g_z, g_e = self._range.inverse(
+            st.mean, float(obs.range_m[i]), float(obs.bearing_rad[i])
         )
         g_r = self._lin.augmentation(mean, g_r)
         if self.config.landmark_init == "inverse":
             p_mm = g_r @ st.robot_block() @ g_r.T + g_z @ obs.cov[i] @ g_z.T
-            st.append_landmark(mean, g_r @ st.robot_rows(), 0.5 * (p_mm + p_mm.T))
+            cross = g_r @ st.robot_rows()
+            extra = list(self._range.columns)
+            if extra:  # the range scale's column of the inverse model, G_e
+                p_e = st.columns(extra)  # (n, e)
+                cross += g_e @ p_e.T
+                p_re = g_r @ p_e[:3] @ g_e.T
+                p_mm += g_e @ p_e[extra] @ g_e.T + p_re + p_re.T
+            st.append_landmark(mean, cross, 0.5 * (p_mm + p_mm.T))
         else:
             v = self.config.placeholder_variance_m2
             st.append_landmark(mean, np.zeros((2, n)), v * np.eye(2))
