@@ -49,10 +49,11 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from twinslam.ekf import models
+from twinslam.ekf.belief import predicted_belief
 from twinslam.ekf.close_landmarks import CloseLandmarkRule
 from twinslam.ekf.config import EkfConfig
 from twinslam.ekf.covariance import StateGaussian, check_pose_covariance
-from twinslam.ekf.errors import EkfError, EkfInputError
+from twinslam.ekf.errors import EkfInputError
 from twinslam.ekf.iterated import IteratedUpdate
 from twinslam.ekf.linearisation import make_linearisation
 from twinslam.ekf.lost import LostFilter
@@ -262,69 +263,17 @@ class EkfSlam:
         return Pose2(float(x[0]), float(x[1]), float(x[2]))
 
     def belief(self) -> LandmarkBelief:
-        """The map as an association policy needs it, at the current pose.
-
-        ``predicted[j] = h(mu_r, m_j)`` and ``hph[j] = H_j Sigma H_j^T`` from the robot block,
-        the robot-landmark cross block and the landmark's own block (the five columns ``H_j``
-        touches), with the Jacobians the update will use.  ``joint_hph`` stacks several
-        landmarks with their cross terms; it refuses (:class:`EkfError`) once the filter has
-        changed since this belief was made.
-        """
-        st = self._state
-        m = st.landmarks
-        x = st.mean
-        positions = x[st.robot_dim :].reshape(m, 2).copy()
-        z, h_r, h_m = models.observe_many(x[:3], positions)
-        h_r, h_m = self._lin.measurements(x[:3], h_r, h_m)
-        z, h_r, h_m, h_e = self._range.many(x, z, h_r, h_m)
-        extra = list(self._range.columns)
-        p_rr = st.robot_block()
-        p_rm = st.robot_cross().reshape(m, 2, 3).transpose(0, 2, 1)  # (m, 3, 2), from P_mr
-        p_mm = st.landmark_blocks()
-        h_r_t = h_r.transpose(0, 2, 1)
-        h_m_t = h_m.transpose(0, 2, 1)
-        cross = h_r @ p_rm @ h_m_t
-        hph = h_r @ p_rr @ h_r_t + cross + cross.transpose(0, 2, 1) + h_m @ p_mm @ h_m_t
-        if extra:  # the range scale's terms: H_e P_ee H_e^T and its cross terms
-            p_e = st.columns(extra)  # (n, e)
-            h_e_t = h_e.transpose(0, 2, 1)
-            p_me = p_e[st.robot_dim :].reshape(m, 2, len(extra))
-            cross_e = (h_r @ p_e[:3] + h_m @ p_me) @ h_e_t
-            hph += h_e @ p_e[extra] @ h_e_t + cross_e + cross_e.transpose(0, 2, 1)
-        hph = 0.5 * (hph + hph.transpose(0, 2, 1))
-        if m and not np.all(hph[:, (0, 1), (0, 1)] >= 0.0):
-            # a broken covariance must stop the filter here: a policy would only see no match
-            raise EkfError("the covariance is not positive semi-definite: a landmark's "
-                           "predicted measurement has a negative variance")
+        """The map as an association policy needs it, at the current pose
+        (:func:`twinslam.ekf.belief.predicted_belief`); its ``joint_hph`` refuses
+        (:class:`EkfError`) once the filter has changed since this belief was made."""
         version = self._version
 
-        def joint_hph(indices: Sequence[int]) -> FloatArray:
-            if self._version != version:
-                raise EkfError("joint_hph called on a belief the filter has moved past")
-            idx = [int(i) for i in indices]
-            for i in idx:
-                if not 0 <= i < m:
-                    raise EkfError(f"joint_hph: landmark index {i} outside 0..{m - 1}")
-            k = len(idx)
-            cols = [0, 1, 2]
-            h = np.zeros((2 * k, 3 + 2 * k + len(extra)))
-            for row, i in enumerate(idx):
-                cols += [st.offset(i), st.offset(i) + 1]
-                h[2 * row : 2 * row + 2, :3] = h_r[i]
-                h[2 * row : 2 * row + 2, 3 + 2 * row : 5 + 2 * row] = h_m[i]
-                h[2 * row : 2 * row + 2, 3 + 2 * k :] = h_e[i]
-            out: FloatArray = h @ st.block(cols + extra) @ h.T
-            return 0.5 * (out + out.T)
+        def current() -> bool:
+            return self._version == version
 
         ids = self.landmark_ids
-        return LandmarkBelief(
-            pose=self.pose(),
-            landmark_ids=ids,
-            positions=positions,
-            predicted=z,
-            hph=hph,
-            joint_hph=joint_hph,
-            kinds=self._kinds.of(ids),
+        return predicted_belief(
+            self._state, self._lin, self._range, self.pose(), ids, self._kinds.of(ids), current
         )
 
     # ----------------------------------------------------------------------------------------
