@@ -13,6 +13,7 @@ from twinslam.frontend.checks import (
 )
 from twinslam.frontend.consistency import ConsistencyConfig
 from twinslam.frontend.errors import ConfigError
+from twinslam.frontend.odometry_calibration import OdometryCalibrationConfig
 
 RobustKernel = Literal["none", "huber", "cauchy"]
 
@@ -71,6 +72,11 @@ class GraphConfig:
       covariance (chi-square, 2 dof) are merged by an equality factor, and the later one leaves
       the map.  ``None``: off.  Only where the graph associates itself with a policy other than
       ``known``.  The test and its pre-filter: :mod:`twinslam.frontend.association.duplicates`.
+    - ``odometry_calibration``: with both priors above 0, the odometry's scale error and
+      turn-rate bias are one variable of the run that every odometry factor depends on
+      (:mod:`twinslam.graph.odometry_calibration`; the model and its priors:
+      :mod:`twinslam.frontend.odometry_calibration`), estimated by iSAM2 and the batch smoother
+      and reported in their diagnostics.  Default off: the odometry is taken as measured.
     - ``consistency``: the sliding-window chi-square monitor of the normalised residuals of the
       landmark factors at the estimate after each update (:mod:`twinslam.graph.residuals`);
       report only, into ``metrics.json``.
@@ -97,6 +103,9 @@ class GraphConfig:
     batch_reassociation_rounds: int = 1
     batch_recheck_matches: bool = False
     merge_gate_d2: float | None = 13.8
+    odometry_calibration: OdometryCalibrationConfig = field(
+        default_factory=OdometryCalibrationConfig
+    )
     consistency: ConsistencyConfig = field(default_factory=ConsistencyConfig)
 
     def __post_init__(self) -> None:

@@ -96,7 +96,8 @@ class KeptIsam2:
             error = after
 
     def _estimate_of(self, graph: gtsam.NonlinearFactorGraph) -> gtsam.Values:
-        """iSAM2's estimate of the variables of ``graph`` only (poses ``x``, points ``l``)."""
+        """iSAM2's estimate of the variables of ``graph`` only (poses ``x``; every other
+        variable is a ``Point2``: landmarks ``l``, the odometry calibration ``c``)."""
         out = gtsam.Values()
         for key in graph.keyVector():
             if out.exists(key):

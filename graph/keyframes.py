@@ -19,7 +19,7 @@ import numpy as np
 from twinslam.frontend.checks import check_covariance, require_finite
 from twinslam.frontend.keyframes import compose_steps
 from twinslam.frontend.se2 import Pose2
-from twinslam.frontend.types import FloatArray, OdometryStep
+from twinslam.frontend.types import FloatArray, OdometryStep, seconds
 from twinslam.graph.errors import GraphInputError
 from twinslam.graph.noise import adjoint, increment_tangent_cov
 
@@ -55,6 +55,11 @@ class PendingOdometry:
     def delta(self) -> Pose2:
         """``T_last_current``: the pose now in the frame of the last keyframe."""
         return Pose2.identity() if self.step is None else self.step.delta
+
+    @property
+    def duration_s(self) -> float:
+        """The time span [s] of the composed steps (first start to last end)."""
+        return 0.0 if self.step is None else seconds(self.step.stamp_ns - self.step.prev_stamp_ns)
 
     @property
     def cov(self) -> FloatArray:

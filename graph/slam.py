@@ -11,7 +11,9 @@ using the Bayes tree", IJRR 2012):
 - a ``BetweenFactorPose2`` between consecutive keyframes: the composition of the same
   :class:`OdometryStep`\\ s the EKF predicts with (:mod:`twinslam.graph.keyframes`), its
   covariance expressed in the tangent space at the end of the increment
-  (:func:`~twinslam.graph.noise.increment_tangent_cov`);
+  (:func:`~twinslam.graph.noise.increment_tangent_cov`); with ``odometry_calibration`` on, the
+  same error against the calibrated increment, on the keyframes and one calibration variable
+  ``C`` with its prior (:mod:`twinslam.graph.odometry_calibration`);
 - a ``BearingRangeFactor2D`` per associated observation, noise from the observation's own
   (range, bearing) covariance in GTSAM's (bearing, range) order, optionally robust;
 - a ``PoseRotationPrior2D`` per structural-compass heading (:meth:`GraphSlam.update_heading`).
@@ -143,6 +145,7 @@ class GraphSlam:
         )
         values = gtsam.Values()
         values.insert(X(0), to_gtsam(initial_pose))
+        self._vars.odometry.start(graph, values)  # the calibration variable, if estimated
         self._vars.solve(graph, values)
         self._vars.commit(graph, values)
 
@@ -375,11 +378,14 @@ class GraphSlam:
     def diagnostics(self) -> dict[str, float]:
         """The association policy's own counts (e.g. the joint searches cut short), the
         merges of duplicate landmarks (:func:`merge_diagnostics`) and iSAM2's extra updates
-        (``GraphConfig.extra_updates``)."""
+        (``GraphConfig.extra_updates``) and, with ``GraphConfig.odometry_calibration`` on,
+        iSAM2's estimate of the odometry calibration and its marginal standard deviations
+        (:meth:`CalibrationEstimate.as_dict`)."""
         merger = self._vars.merger
         merges = merge_diagnostics(merger.merges) if merger is not None else {}
         extra = {"isam_extra_updates": float(self._vars.kept.extra_updates)}
-        return {**diagnostics_of(self._policy), **merges, **extra}
+        calibration = self._vars.odometry.report(self._isam, self._isam)
+        return {**diagnostics_of(self._policy), **merges, **extra, **calibration}
 
     @property
     def landmark_count(self) -> int:

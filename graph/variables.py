@@ -47,6 +47,7 @@ from twinslam.graph.isam import KeptIsam2
 from twinslam.graph.keyframes import PendingOdometry
 from twinslam.graph.merging import GraphMerger
 from twinslam.graph.noise import floor_covariance, from_gtsam, tangent_to_world_cov, to_gtsam
+from twinslam.graph.odometry_calibration import odometry_model
 from twinslam.graph.solution import read_landmarks, read_trajectory
 
 log = logging.getLogger(__name__)
@@ -66,6 +67,8 @@ class GraphVariables:
     ) -> None:
         self.config = config
         self.merger = merger
+        #: how odometry becomes factors (:mod:`twinslam.graph.odometry_calibration`)
+        self.odometry = odometry_model(config.odometry_calibration)
         self.kept = KeptIsam2(config)
         self.stamps: list[int | None] = [None]  # keyframe stamps; X(0)'s known at first data
         self.latest = initial_pose  # estimate of the last keyframe
@@ -113,11 +116,8 @@ class GraphVariables:
         k = len(self.stamps)
         cov = floor_covariance(pending.cov, self.config.increment_cov_floor)
         graph = gtsam.NonlinearFactorGraph()
-        graph.add(
-            gtsam.BetweenFactorPose2(
-                X(k - 1), X(k), to_gtsam(pending.delta), gtsam.noiseModel.Gaussian.Covariance(cov)
-            )
-        )
+        noise = gtsam.noiseModel.Gaussian.Covariance(cov)
+        graph.add(self.odometry.between(X(k - 1), X(k), pending.delta, pending.duration_s, noise))
         values = gtsam.Values()
         values.insert(X(k), to_gtsam(self.latest @ pending.delta))
         return graph, values
