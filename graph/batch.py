@@ -5,9 +5,6 @@ Levenberg-Marquardt (Dellaert & Kaess, *Factor Graphs for Robot Perception*, 201
 warm-started from the incremental solution (Kaess et al., "iSAM2", IJRR 2012).  Then,
 when :class:`~twinslam.graph.config.GraphConfig` asks for it:
 
-0. **Odometry calibration** (``odometry_calibration``): carried by the odometry factors of the
-   kept graph already (:mod:`twinslam.graph.odometry_calibration`); solved with the rest and
-   reported.
 1. **Range scale** (``batch_range_scale_std``): the landmark factors share one range scale
    ``s`` of the whole run (:mod:`twinslam.graph.calibration`).
 2. **Matches judged again** (``batch_recheck_matches``): an online match whose own landmark is
@@ -37,7 +34,6 @@ from twinslam.frontend.backend import BatchSolution
 from twinslam.frontend.types import Decision, FloatArray, ObservationOutcome, Observations
 from twinslam.graph.calibration import SCALE_KEY, scaled_factor, with_range_scale
 from twinslam.graph.config import GraphConfig
-from twinslam.graph.odometry_calibration import odometry_model
 from twinslam.graph.reassociation import FitCriteria, HeldObservation, place, unmatch
 
 log = logging.getLogger(__name__)
@@ -58,11 +54,11 @@ class GraphBatchSolution(BatchSolution):
     (the graph's nonlinear error ``0.5 sum |r_i|^2``, whitened, at the warm start and at the
     solution of the final graph, which holds the placed factors too) and, with the range scale
     on, ``range_scale`` / ``range_scale_std`` (the estimated ``s`` and its marginal standard
-    deviation); with ``odometry_calibration`` on, the estimated odometry calibration and its
-    marginal standard deviations (:meth:`CalibrationEstimate.as_dict`: ``odometry_scale``,
-    ``turn_rate_bias_rad_s``, ...).  ``reassociated`` / ``unmatched`` as in
-    :class:`BatchSolution`; a match taken out and placed again is in both, with the landmark it
-    went to in ``reassociated``.
+    deviation); with ``GraphConfig.odometry_calibration`` on, :meth:`GraphSlam.batch` adds the
+    estimated odometry calibration and its marginal standard deviations
+    (:meth:`CalibrationEstimate.as_dict`: ``odometry_scale``, ``turn_rate_bias_rad_s``, ...).
+    ``reassociated`` / ``unmatched`` as in :class:`BatchSolution`; a match taken out and placed
+    again is in both, with the landmark it went to in ``reassociated``.
     """
 
     @property
@@ -241,7 +237,6 @@ def smooth(
         "initial_error": initial_error,
         "final_error": float(graph.error(values)),
     }
-    diagnostics.update(odometry_model(config.odometry_calibration).report(values, marginals))
     if calibrate:
         diagnostics["range_scale"] = float(values.atVector(SCALE_KEY)[0])
         diagnostics["range_scale_std"] = math.sqrt(

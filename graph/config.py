@@ -75,8 +75,12 @@ class GraphConfig:
     - ``odometry_calibration``: with both priors above 0, the odometry's scale error and
       turn-rate bias are one variable of the run that every odometry factor depends on
       (:mod:`twinslam.graph.odometry_calibration`; the model and its priors:
-      :mod:`twinslam.frontend.odometry_calibration`), estimated by iSAM2 and the batch smoother
-      and reported in their diagnostics.  Default off: the odometry is taken as measured.
+      :mod:`twinslam.frontend.odometry_calibration`), estimated and reported in the
+      diagnostics.  Default off: the odometry is taken as measured.
+    - ``odometry_calibration_online``: with the calibration on, ``true``: iSAM2 and the batch
+      smoother estimate it; ``false``: only the batch smoother (iSAM2 takes the odometry as
+      measured).  iSAM2 with the shared variable costs more per update, since every change of
+      it moves the whole trajectory (:mod:`twinslam.graph.odometry_model`).
     - ``consistency``: the sliding-window chi-square monitor of the normalised residuals of the
       landmark factors at the estimate after each update (:mod:`twinslam.graph.residuals`);
       report only, into ``metrics.json``.
@@ -106,6 +110,7 @@ class GraphConfig:
     odometry_calibration: OdometryCalibrationConfig = field(
         default_factory=OdometryCalibrationConfig
     )
+    odometry_calibration_online: bool = True
     consistency: ConsistencyConfig = field(default_factory=ConsistencyConfig)
 
     def __post_init__(self) -> None:
@@ -148,6 +153,11 @@ class GraphConfig:
             batch_reassociation_gate_d2=self.batch_reassociation_gate_d2,
             batch_reassociation_margin_d2=self.batch_reassociation_margin_d2,
         )
+        if not isinstance(self.odometry_calibration_online, bool):
+            raise ConfigError(
+                "GraphConfig.odometry_calibration_online must be true or false, "
+                f"got {self.odometry_calibration_online!r}"
+            )
         if not isinstance(self.batch_recheck_matches, bool):
             raise ConfigError(
                 "GraphConfig.batch_recheck_matches must be true or false, "

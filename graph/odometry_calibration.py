@@ -32,51 +32,60 @@ in GTSAM 4.3 includes ``J``; the tests check both and the Jacobians by finite di
 1756) and no built-in factor with a calibrated odometry increment, so the factor is a
 ``gtsam.CustomFactor``: a Python callback each time GTSAM linearises or evaluates it.
 
-**Strategies.**  :class:`MeasuredOdometry` is the graph without calibration
-(``BetweenFactorPose2``, nothing else); :class:`CalibratedOdometry` adds ``C``, its prior and the
-calibrated factors and reports the estimate.  The graph's core asks its strategy and does not
-branch on the option (:func:`odometry_model`).  Between keyframes the graph predicts its current
-pose with the measured odometry; the calibration enters when the keyframe's factor is solved.
+How the graph uses the factor (online in iSAM2, or only in the batch smoother) is
+:mod:`twinslam.graph.odometry_model`.
 """
 
 from __future__ import annotations
 
-from typing import Protocol
+import math
 
 import gtsam
 import numpy as np
 
-from twinslam.frontend.odometry_calibration import (
-    CalibrationEstimate,
-    OdometryCalibrationConfig,
-    calibrated_delta,
-)
+from twinslam.frontend.odometry_calibration import OdometryCalibrationConfig, calibrated_delta
 from twinslam.frontend.se2 import Pose2
 from twinslam.frontend.types import FloatArray
-from twinslam.graph.noise import to_gtsam
 
 #: The key of the calibration unknown ``c = (k, b)``.
 CALIBRATION_KEY = gtsam.symbol("c", 0)
 
 
-def _frame(theta: float) -> FloatArray:
-    c, s = np.cos(theta), np.sin(theta)
-    return np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])  # blkdiag(R(-theta), 1)
+def _adjoint_of_inverse(x: float, y: float, c: float, s: float) -> FloatArray:
+    """``Ad(P^-1)`` of ``P = (x, y, theta)``, ``c, s = cos, sin(theta)`` (GTSAM's
+    ``Pose2.AdjointMap``, ``[[R, (y, -x)^T], [0, 1]]``, of ``P^-1 = (-R^T t, -theta)``)."""
+    xi, yi = -c * x - s * y, s * x - c * y
+    return np.array([[c, s, yi], [-s, c, -xi], [0.0, 0.0, 1.0]])
 
 
 def calibrated_between_error(
     x_i: gtsam.Pose2, x_j: gtsam.Pose2, c: FloatArray, delta: FloatArray, dt_s: float
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """The error and its Jacobians ``(e, de/dX_i, de/dX_j, de/dc)`` of the odometry factor for
-    the measured increment ``delta = (dx, dy, dtheta)`` over ``dt_s`` (module docstring)."""
+    the measured increment ``delta = (dx, dy, dtheta)`` over ``dt_s`` (module docstring).
+
+    The increment is :func:`~twinslam.frontend.odometry_calibration.calibrated_delta`'s; the
+    compositions are written in scalars because GTSAM calls this once per factor at every
+    relinearisation."""
     u, _, du_dc = calibrated_delta(delta, dt_s, c)
-    measured = gtsam.Pose2(float(u[0]), float(u[1]), float(u[2]))
-    t = x_i.between(x_j)
-    e_pose = measured.between(t)
+    ux, uy, uth = float(u[0]), float(u[1]), float(u[2])
+    # T = X_i^-1 X_j
+    ci, si = math.cos(x_i.theta()), math.sin(x_i.theta())
+    wx, wy = x_j.x() - x_i.x(), x_j.y() - x_i.y()
+    tx, ty, tth = ci * wx + si * wy, -si * wx + ci * wy, x_j.theta() - x_i.theta()
+    # E = U^-1 T
+    cu, su = math.cos(uth), math.sin(uth)
+    ex, ey = cu * (tx - ux) + su * (ty - uy), -su * (tx - ux) + cu * (ty - uy)
+    e_pose = gtsam.Pose2(ex, ey, tth - uth)
     e = gtsam.Pose2.Logmap(e_pose)
     j = gtsam.Pose2.LogmapDerivative(e_pose)
-    h_i = -j @ t.inverse().AdjointMap()
-    h_c = -j @ e_pose.inverse().AdjointMap() @ _frame(float(u[2])) @ du_dc
+    ct, st = math.cos(tth), math.sin(tth)
+    h_i = -j @ _adjoint_of_inverse(tx, ty, ct, st)
+    # du/dc in U's right-perturbation chart: blkdiag(R(-u_theta), 1) du/dc
+    rotate = np.array([[cu, su, 0.0], [-su, cu, 0.0], [0.0, 0.0, 1.0]])
+    dxi = rotate @ du_dc
+    ce, se = math.cos(e_pose.theta()), math.sin(e_pose.theta())
+    h_c = -j @ (_adjoint_of_inverse(ex, ey, ce, se) @ dxi)
     return e, h_i, j, h_c
 
 
@@ -107,75 +116,3 @@ def calibration_prior(config: OdometryCalibrationConfig) -> gtsam.PriorFactorPoi
     return gtsam.PriorFactorPoint2(
         CALIBRATION_KEY, np.zeros(2), gtsam.noiseModel.Gaussian.Covariance(config.prior_cov())
     )
-
-
-class OdometryModel(Protocol):
-    """How the graph turns odometry into factors, and what it reports of it."""
-
-    def start(self, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> None:
-        """Add the model's own variables, priors and initial values to the first update."""
-
-    def between(
-        self, key_i: int, key_j: int, delta: Pose2, dt_s: float, noise: gtsam.noiseModel.Base
-    ) -> gtsam.NonlinearFactor:
-        """The odometry factor between keyframes ``key_i`` and ``key_j``."""
-
-    def report(
-        self, mean: gtsam.Values | gtsam.ISAM2, marginal: gtsam.Marginals | gtsam.ISAM2
-    ) -> dict[str, float]:
-        """Diagnostics of the model at a solution (``{}`` without any)."""
-
-
-class MeasuredOdometry:
-    """The odometry as measured: a ``BetweenFactorPose2`` per keyframe, nothing estimated."""
-
-    def start(self, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> None:
-        return None
-
-    def between(
-        self, key_i: int, key_j: int, delta: Pose2, dt_s: float, noise: gtsam.noiseModel.Base
-    ) -> gtsam.NonlinearFactor:
-        return gtsam.BetweenFactorPose2(key_i, key_j, to_gtsam(delta), noise)
-
-    def report(
-        self, mean: gtsam.Values | gtsam.ISAM2, marginal: gtsam.Marginals | gtsam.ISAM2
-    ) -> dict[str, float]:
-        return {}
-
-
-class CalibratedOdometry:
-    """The calibration ``C`` in the graph: its prior and initial value at the start, the
-    calibrated factor per keyframe, its estimate and marginal standard deviations reported."""
-
-    def __init__(self, config: OdometryCalibrationConfig) -> None:
-        self.config = config
-
-    def start(self, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> None:
-        graph.add(calibration_prior(self.config))
-        values.insert(CALIBRATION_KEY, np.zeros(2))
-
-    def between(
-        self, key_i: int, key_j: int, delta: Pose2, dt_s: float, noise: gtsam.noiseModel.Base
-    ) -> gtsam.NonlinearFactor:
-        return calibrated_between_factor(key_i, key_j, delta, dt_s, noise)
-
-    def estimate(
-        self, mean: gtsam.Values | gtsam.ISAM2, marginal: gtsam.Marginals | gtsam.ISAM2
-    ) -> CalibrationEstimate:
-        """``(k, b)`` and their marginal standard deviations from iSAM2 or a batch solution."""
-        if isinstance(mean, gtsam.ISAM2):
-            c = np.asarray(mean.calculateEstimatePoint2(CALIBRATION_KEY))
-        else:
-            c = np.asarray(mean.atPoint2(CALIBRATION_KEY))
-        cov = np.asarray(marginal.marginalCovariance(CALIBRATION_KEY))
-        return CalibrationEstimate.from_gaussian(c, cov, self.config)
-
-    def report(
-        self, mean: gtsam.Values | gtsam.ISAM2, marginal: gtsam.Marginals | gtsam.ISAM2
-    ) -> dict[str, float]:
-        return {k: float(v) for k, v in self.estimate(mean, marginal).as_dict().items()}
-
-
-def odometry_model(config: OdometryCalibrationConfig) -> MeasuredOdometry | CalibratedOdometry:
-    """The strategy for ``config``: calibrated when its priors are on, else as measured."""
-    return CalibratedOdometry(config) if config.enabled else MeasuredOdometry()

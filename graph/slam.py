@@ -13,7 +13,8 @@ using the Bayes tree", IJRR 2012):
   covariance expressed in the tangent space at the end of the increment
   (:func:`~twinslam.graph.noise.increment_tangent_cov`); with ``odometry_calibration`` on, the
   same error against the calibrated increment, on the keyframes and one calibration variable
-  ``C`` with its prior (:mod:`twinslam.graph.odometry_calibration`);
+  ``C`` with its prior (:mod:`twinslam.graph.odometry_calibration`), in iSAM2 and the batch
+  smoother or in the batch smoother only (:mod:`twinslam.graph.odometry_model`);
 - a ``BearingRangeFactor2D`` per associated observation, noise from the observation's own
   (range, bearing) covariance in GTSAM's (bearing, range) order, optionally robust;
 - a ``PoseRotationPrior2D`` per structural-compass heading (:meth:`GraphSlam.update_heading`).
@@ -325,10 +326,10 @@ class GraphSlam:
         (:func:`~twinslam.graph.batch.smooth`).  The iSAM2 state is not changed; marginals come
         from ``gtsam.Marginals`` at the solution."""
         v = self._vars
+        graph, start = v.odometry.batch_problem(v.kept.graph, self._isam.calculateEstimate())
         try:
             s = smooth(
-                self.config, v.kept.graph, self._isam.calculateEstimate(), self._record,
-                v.landmark_ids, self._factor, v.active(),
+                self.config, graph, start, self._record, v.landmark_ids, self._factor, v.active()
             )
         except RuntimeError as exc:
             message = describe_gtsam_error(exc, dict(enumerate(v.landmark_ids)))
@@ -344,7 +345,7 @@ class GraphSlam:
         return GraphBatchSolution(
             tuple(trajectory),
             v.estimate(pose, cov, ids, points, covs),
-            s.diagnostics,
+            {**s.diagnostics, **v.odometry.batch_report(s.values, s.marginals)},
             s.reassociated,
             s.unmatched,
         )
@@ -384,7 +385,7 @@ class GraphSlam:
         merger = self._vars.merger
         merges = merge_diagnostics(merger.merges) if merger is not None else {}
         extra = {"isam_extra_updates": float(self._vars.kept.extra_updates)}
-        calibration = self._vars.odometry.report(self._isam, self._isam)
+        calibration = self._vars.odometry.online_report(self._isam)
         return {**diagnostics_of(self._policy), **merges, **extra, **calibration}
 
     @property

@@ -47,7 +47,7 @@ from twinslam.graph.isam import KeptIsam2
 from twinslam.graph.keyframes import PendingOdometry
 from twinslam.graph.merging import GraphMerger
 from twinslam.graph.noise import floor_covariance, from_gtsam, tangent_to_world_cov, to_gtsam
-from twinslam.graph.odometry_calibration import odometry_model
+from twinslam.graph.odometry_model import odometry_model
 from twinslam.graph.solution import read_landmarks, read_trajectory
 
 log = logging.getLogger(__name__)
@@ -67,8 +67,10 @@ class GraphVariables:
     ) -> None:
         self.config = config
         self.merger = merger
-        #: how odometry becomes factors (:mod:`twinslam.graph.odometry_calibration`)
-        self.odometry = odometry_model(config.odometry_calibration)
+        #: how odometry becomes factors (:mod:`twinslam.graph.odometry_model`)
+        self.odometry = odometry_model(
+            config.odometry_calibration, config.odometry_calibration_online
+        )
         self.kept = KeptIsam2(config)
         self.stamps: list[int | None] = [None]  # keyframe stamps; X(0)'s known at first data
         self.latest = initial_pose  # estimate of the last keyframe

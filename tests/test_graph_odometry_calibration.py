@@ -110,14 +110,14 @@ FIELD = {i: (4.0 * math.cos(0.7 * i), 2.5 * math.sin(1.3 * i) + 0.3 * i - 1.5) f
 
 
 def _run(
-    calibration: OdometryCalibrationConfig, n_steps: int = 500
+    calibration: OdometryCalibrationConfig, n_steps: int = 500, online: bool = True
 ) -> tuple[GraphSlam, dict[int, Pose2]]:
     """A loop of ~3.2 m radius through ``FIELD``; odometry generated with ``TRUE_SCALE`` and
     ``TRUE_BIAS`` plus the noise of ``STEP_COV``; the landmarks within 4 m seen every 5 steps
     with their ids and ``RB_COV`` noise."""
     rng = np.random.default_rng(RNG_SEED)
     slam = GraphSlam(
-        GraphConfig(odometry_calibration=calibration),
+        GraphConfig(odometry_calibration=calibration, odometry_calibration_online=online),
         initial_pose=Pose2(0.0, -3.0, 0.0),
         initial_cov=np.eye(3) * 1e-8,
         policy=KnownIds(),
@@ -183,3 +183,18 @@ def test_biased_odometry_recovers_scale_and_bias_and_beats_the_measured_odometry
     graph = off.factor_graph()
     kinds = {type(graph.at(i)).__name__ for i in range(graph.size())}
     assert kinds == {"PriorFactorPose2", "BetweenFactorPose2", "BearingRangeFactor2D"}
+
+
+def test_the_calibration_in_the_batch_smoother_only() -> None:
+    """``odometry_calibration_online: false``: iSAM2 has the measured factors and reports
+    nothing; the batch smoother estimates ``(k, b)`` as the online graph's smoother does."""
+    only, _ = _run(CALIBRATION, online=False)
+    assert "odometry_scale" not in only.diagnostics()
+    assert not only.seed_values().exists(CALIBRATION_KEY)
+    d = only.batch().diagnostics
+    assert abs(d["odometry_scale"] - TRUE_SCALE) < 3 * d["odometry_scale_std"]
+    assert abs(d["turn_rate_bias_rad_s"] - TRUE_BIAS) < 3 * d["turn_rate_bias_std_rad_s"]
+    assert d["odometry_scale_std"] < 0.01
+    assert d["turn_rate_bias_std_rad_s"] < 0.003
+    with pytest.raises(ConfigError, match="odometry_calibration_online"):
+        GraphConfig(odometry_calibration_online="no")  # type: ignore[arg-type]
