@@ -54,8 +54,11 @@ class GraphBatchSolution(BatchSolution):
     (the graph's nonlinear error ``0.5 sum |r_i|^2``, whitened, at the warm start and at the
     solution of the final graph, which holds the placed factors too) and, with the range scale
     on, ``range_scale`` / ``range_scale_std`` (the estimated ``s`` and its marginal standard
-    deviation).  ``reassociated`` / ``unmatched`` as in :class:`BatchSolution`; a match taken
-    out and placed again is in both, with the landmark it went to in ``reassociated``.
+    deviation); with ``GraphConfig.odometry_calibration`` on, :meth:`GraphSlam.batch` adds the
+    estimated odometry calibration and its marginal standard deviations
+    (:meth:`CalibrationEstimate.as_dict`: ``odometry_scale``, ``turn_rate_bias_rad_s``, ...).
+    ``reassociated`` / ``unmatched`` as in :class:`BatchSolution`; a match taken out and placed
+    again is in both, with the landmark it went to in ``reassociated``.
     """
 
     @property
