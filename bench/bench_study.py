@@ -3,8 +3,9 @@
 The same N runs (seeds 0 .. N-1 of one world, lidar cylinders, Mahalanobis association, no
 figures) three ways:
 
-- ``plain``: a loop of :func:`twinslam.compare.results.execute` in this process, each run into
-  its own result folder: what a user's own serial loop over ``twinslam run`` costs;
+- ``plain``: a loop of :func:`twinslam.compare.results.execute` in a process of its own (one
+  per round; its start and imports not counted), each run into its own result folder: what a
+  user's own serial loop costs;
 - ``study, 1 worker``: :func:`twinslam.compare.study.run_study` on a LocalCluster of one worker
   process (cluster start, task submission, ``series.npz``, the table; no report): the per-run
   overhead of the study machinery is ``(study_1 - plain) / N`` against ``plain / N``;
@@ -48,8 +49,11 @@ the wall times then say more about the other work than about the study.  Usage::
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import resource
+import subprocess
+import sys
 import tempfile
 import time
 from collections.abc import Callable
@@ -182,15 +186,35 @@ def _measure_tree(work: Callable[[], float]) -> Measured:
     return Measured(wall, run_cpu, _tree_cpu_s() - cpu, load, os.getloadavg()[0])
 
 
-def _plain(block: Any, root: Path) -> Measured:
-    """The plain loop over ``block`` in this thread; its CPU is this thread's (the clusters'
-    event loops, idle in this process meanwhile, are not the loop's)."""
-    load = os.getloadavg()[0]
+def _plain_loop(block: Any, root: Path) -> tuple[float, float]:
+    """The plain loop over ``block`` in this thread: its wall and CPU time [s]."""
     start, cpu = time.perf_counter(), time.thread_time()
     for spec in block.runs:
         execute(spec.config(), root / spec.id, progress=False, figures=False)
-    wall, own = time.perf_counter() - start, time.thread_time() - cpu
-    return Measured(wall, own, own, load, os.getloadavg()[0])
+    return time.perf_counter() - start, time.thread_time() - cpu
+
+
+def _plain(args: argparse.Namespace, block: int, root: Path) -> Measured:
+    """The plain loop over round ``block``'s runs in a fresh process of its own, as a user's
+    loop runs: the clusters' event loops live in this process and would take the GIL from a
+    loop run here.  Its wall and CPU are the loop's alone (the process's start and imports, a
+    cost the study's workers pay in the clusters' start, are left out)."""
+    command = [
+        sys.executable, __file__, "--plain-block", str(block), "--rounds", str(args.rounds),
+        "--runs", str(args.runs), "--world", args.world, "--out", str(root),
+    ]
+    if args.duration is not None:
+        command += ["--duration", str(args.duration)]
+    load = os.getloadavg()[0]
+    done = subprocess.run(command, check=True, capture_output=True, text=True)
+    wall, cpu = json.loads(done.stdout.strip().splitlines()[-1])
+    return Measured(wall, cpu, cpu, load, os.getloadavg()[0])
+
+
+def _blocks(study: Any, rounds: int) -> list[Any]:
+    """The study's runs ``i, i + rounds, i + 2 rounds, ...`` for each round ``i`` (non-empty)."""
+    blocks = [replace(study, runs=study.runs[i::rounds]) for i in range(rounds)]
+    return [b for b in blocks if b.runs]
 
 
 def _close(cluster: Any) -> float:
@@ -212,14 +236,13 @@ def _spread(values: list[float], fmt: str) -> str:
     return " .. ".join(format(v, fmt) for v in (min(values), max(values)))
 
 
-def _interleaved(study: Any, rounds: int) -> None:
+def _interleaved(study: Any, args: argparse.Namespace) -> None:
     """The three lines over ``rounds`` interleaved blocks (module docstring)."""
     import dask
     from distributed import LocalCluster
 
     n = len(study)
-    blocks = [replace(study, runs=study.runs[i::rounds]) for i in range(rounds)]
-    blocks = [b for b in blocks if b.runs]
+    blocks = _blocks(study, args.rounds)
     lines: dict[str, list[Measured]] = {"plain": [], "1": [], "2": []}
     clusters: dict[str, Any] = {}
     with tempfile.TemporaryDirectory(prefix="bench_study.") as tmp:
@@ -241,7 +264,7 @@ def _interleaved(study: Any, rounds: int) -> None:
                 for name in order[i % 3 :] + order[: i % 3]:
                     out = root / name / str(i)
                     if name == "plain":
-                        lines[name].append(_plain(block, out))
+                        lines[name].append(_plain(args, i, out))
                         continue
                     address = clusters[name].scheduler_address
 
@@ -294,6 +317,8 @@ def main() -> None:
         "--rounds", type=int, default=4, help="interleaved blocks the runs are split into"
     )
     parser.add_argument("--world", default="basic")
+    parser.add_argument("--plain-block", type=int, default=None, help=argparse.SUPPRESS)
+    parser.add_argument("--out", default=None, help=argparse.SUPPRESS)
     parser.add_argument("--duration", type=float, default=None, help="seconds of each run")
     parser.add_argument(
         "--settings", action="store_true", help="Dask's default settings against the study's"
@@ -302,6 +327,10 @@ def main() -> None:
     a = parser.parse_args()
     os.environ.setdefault("DASK_LOGGING__DISTRIBUTED", "warning")
     study = _study(a.runs, a.world, a.duration)
+    if a.plain_block is not None:
+        wall, cpu = _plain_loop(_blocks(study, a.rounds)[a.plain_block], Path(a.out))
+        print(json.dumps([wall, cpu]))
+        return
     n = len(study)
     print(f"{n} runs of {a.world} (lidar, mahalanobis, odometry + ekf + graph, no figures)")
     if a.settings:
@@ -315,7 +344,7 @@ def main() -> None:
         f"{'':26s}{'[s/run]':>8s}{'[s/run]':>10s}{'[s/run]':>10s}{'[s]':>9s}{'':7s}"
         "   start -> end"
     )
-    _interleaved(study, a.rounds)
+    _interleaved(study, a)
 
 
 if __name__ == "__main__":
