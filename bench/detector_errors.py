@@ -11,7 +11,7 @@ changes slowly) leaves the single-sighting figure near 1 but makes the block fig
 the number of sightings in a block: a filter that fuses them as independent becomes
 over-confident.  Blocks are also split by how many beam increments the cylinder subtends.
 
-    python bench/detector_errors.py --seeds 1000 1001 1002 1003
+    python bench/detector_errors.py --seeds 1000 1001 1002 1003 [--prior-fit] [--min-points 6]
 """
 
 from __future__ import annotations
@@ -102,11 +102,17 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[1000, 1001, 1002, 1003])
     parser.add_argument("--block", type=float, default=4.0, help="block length [s]")
     parser.add_argument("--prior-fit", action="store_true", help="detector.radius_prior_fit true")
+    parser.add_argument(
+        "--min-points", type=int, default=DetectorConfig().min_points, help="detector.min_points"
+    )
     a = parser.parse_args()
-    config = DetectorConfig(radius_prior_fit=a.prior_fit)
+    config = DetectorConfig(radius_prior_fit=a.prior_fit, min_points=a.min_points)
     rows = np.concatenate([sightings(a.world, s, config) for s in a.seeds])
     b = blocks(rows, a.block)
-    print(f"{a.world}, seeds {a.seeds}, radius_prior_fit {config.radius_prior_fit}")
+    print(
+        f"{a.world}, seeds {a.seeds}, radius_prior_fit {config.radius_prior_fit}, "
+        f"min_points {config.min_points}"
+    )
     print(
         f"sightings {len(rows)}: mean z^2 range {np.mean(rows[:, 4] ** 2):.2f}, "
         f"bearing {np.mean(rows[:, 5] ** 2):.2f}; mean range error "

@@ -29,6 +29,7 @@ from typing import Any, Literal
 from twinslam.compare.sources import BAG_FLAG_FIELDS
 from twinslam.ekf.slam import EkfConfig
 from twinslam.frontend.association import AssociationConfig
+from twinslam.frontend.at_rest import AtRestConfig
 from twinslam.frontend.checks import require_nonnegative, require_positive
 from twinslam.frontend.conditioning import ConditioningConfig
 from twinslam.frontend.config import build, dump_parameters, load_parameters, merge, to_dict
@@ -189,7 +190,9 @@ class RunConfig:
     ``conditioning`` corrects a landmark sensor's range bias,
     windows its measurements and re-stamps late odometry (any source);
     ``scan_matching`` sets the scan-matching odometry of a bag read with ``source.motion: scan``
-    (or with no better motion source); ``max_rejected_updates`` is how many updates a back end
+    (or with no better motion source); ``at_rest`` leaves out the sightings of a robot
+    at rest that repeat the last used one (:mod:`~twinslam.frontend.at_rest`, off by
+    default); ``max_rejected_updates`` is how many updates a back end
     may refuse (bad input it leaves unchanged) before it is dropped from the run; ``limits``
     are what a recording may hold to count as physically possible (speeds, streams' time
     ranges), checked before the run.
@@ -217,6 +220,7 @@ class RunConfig:
     max_rejected_updates: int = 10
     limits: PlausibilityLimits = field(default_factory=PlausibilityLimits)
     scan_matching: ScanMatchConfig = field(default_factory=ScanMatchConfig)
+    at_rest: AtRestConfig = field(default_factory=AtRestConfig)
 
     def __post_init__(self) -> None:
         policy = self.association.policy

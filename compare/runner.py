@@ -136,6 +136,7 @@ def make_frontend(config: RunConfig, recording: Recording) -> FrontEnd:
         detector=detector,
         lines=lines,
         corners=corners,
+        at_rest=config.at_rest,
     )
 
 
@@ -167,6 +168,12 @@ def run_config(
         progress=progress,
         compass=config.compass,
     )
+    if frontend.at_rest.skipped:
+        note = (
+            f"robot at rest: {frontend.at_rest.skipped} sightings that repeat the last used "
+            "one left out (at_rest.skip)"
+        )
+        result = dataclasses.replace(result, notes=(*result.notes, note))
     if isinstance(frontend, LabelledFrontEnd):
         labels = frontend.labels
         note = (

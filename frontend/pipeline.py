@@ -10,6 +10,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any, Protocol
 
+from twinslam.frontend.at_rest import AtRestConfig, AtRestGate
 from twinslam.frontend.corners import CornerDetector
 from twinslam.frontend.errors import ConfigError, SourceError
 from twinslam.frontend.lines import LineExtractor, LineSegment
@@ -70,6 +71,7 @@ class FrontEnd:
         detector: Detector | None = None,
         lines: LineExtractor | None = None,
         corners: CornerDetector | None = None,
+        at_rest: AtRestConfig | None = None,
     ) -> None:
         if sensor not in SENSORS:
             raise ConfigError(f"sensor: {sensor!r} is not one of {', '.join(map(repr, SENSORS))}")
@@ -96,16 +98,26 @@ class FrontEnd:
         self._corners = corners
         #: the last scan's wall segments (the corners and the compass share one extraction)
         self._segments: tuple[ScanSample, tuple[LineSegment, ...]] | None = None
+        #: repeated sightings of a robot at rest (off unless configured)
+        self.at_rest = AtRestGate(at_rest or AtRestConfig())
+        self._decided: tuple[LandmarkSample | ScanSample, bool] | None = None
 
     @property
     def has_compass(self) -> bool:
         return self._lines is not None
 
     def walls(self, sample: LandmarkSample | ScanSample) -> tuple[LineSegment, ...]:
-        """Wall segments of a scan for the structural compass (none when it is off)."""
-        if self._lines is None or not isinstance(sample, ScanSample):
+        """Wall segments of a scan for the structural compass (none when it is off or the
+        scan repeats the last used one, :mod:`~twinslam.frontend.at_rest`)."""
+        if self._lines is None or not isinstance(sample, ScanSample) or not self._used(sample):
             return ()
         return self._segments_of(sample, self._lines)
+
+    def _used(self, sample: LandmarkSample | ScanSample) -> bool:
+        """The at-rest rule's one decision per sample (observations and walls share it)."""
+        if self._decided is None or self._decided[0] is not sample:
+            self._decided = (sample, self.at_rest.use())
+        return self._decided[1]
 
     def _segments_of(self, scan: ScanSample, lines: LineExtractor) -> tuple[LineSegment, ...]:
         if self._segments is not None and self._segments[0] is scan:
@@ -116,18 +128,29 @@ class FrontEnd:
 
     def odometry(self, sample: WheelSample | VelocitySample) -> OdometryStep | None:
         if isinstance(sample, WheelSample):
-            return self._wheels.step(sample)
-        self._uses_velocity = True
-        return self._velocity.step(sample)
+            step = self._wheels.step(sample)
+        else:
+            self._uses_velocity = True
+            step = self._velocity.step(sample)
+        if step is not None:
+            self.at_rest.moved(step.odom_pose)
+        return step
 
     def advance(self, stamp_ns: int) -> OdometryStep | None:
         """Velocity odometry integrates the command in force up to an observation's stamp."""
-        return self._velocity.advance(stamp_ns) if self._uses_velocity else None
+        step = self._velocity.advance(stamp_ns) if self._uses_velocity else None
+        if step is not None:
+            self.at_rest.moved(step.odom_pose)
+        return step
 
     def observations(self, sample: LandmarkSample | ScanSample) -> Observations | None:
         if self.sensor == "fake" and isinstance(sample, LandmarkSample):
+            if not self._used(sample):
+                return None
             return observations_from_landmarks(sample, self.landmark_noise)
         if self.sensor == "fake" or not isinstance(sample, ScanSample):
+            return None
+        if not self._used(sample):
             return None
         parts: list[Observations] = []
         if self._detector is not None and self.sensor in ("lidar", "lidar+corners"):
