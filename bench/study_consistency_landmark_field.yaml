@@ -15,6 +15,9 @@ base:
   # The fewest-beam cylinders' range errors are shared by successive sightings unless their
   # radius is fitted to the points with the beam span as its prior.
   detector: {radius_prior_fit: true}
+  # A robot at rest sees every cylinder the same way in every scan: one sighting, not 40
+  # repeats of its errors (frontend/at_rest.py).
+  at_rest: {skip: true}
 seeds: {start: 0, stop: 200}
 grid:
   source.world: [landmark_field]
