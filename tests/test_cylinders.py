@@ -213,7 +213,7 @@ def test_detects_cylinder_in_base_frame_through_the_lidar_mount() -> None:
     robot = RobotDescription(lidar_mount=mount)
     centre_base = np.array([0.7, -0.4])
     centre_scan = mount.inverse().apply(centre_base)
-    ranges = cast(np.zeros(2), 0.0, [(*centre_scan, R_TB3)], [])
+    ranges = cast(np.zeros(2), 0.0, [(float(centre_scan[0]), float(centre_scan[1]), R_TB3)], [])
     for cfg in MODES:
         det = CylinderDetector(cfg, robot).detect(scan_of(ranges))
         assert len(det) == 1
@@ -229,7 +229,7 @@ def test_detects_cylinder_in_base_frame_through_the_lidar_mount() -> None:
 def test_cylinder_straddling_the_wrap_around_is_reported_once(bearing_deg: float) -> None:
     b = math.radians(bearing_deg)
     centre = 0.5 * np.array([math.cos(b), math.sin(b)])
-    ranges = cast(np.zeros(2), 0.0, [(*centre, R_TB3)], [])
+    ranges = cast(np.zeros(2), 0.0, [(float(centre[0]), float(centre[1]), R_TB3)], [])
     hit = np.flatnonzero(np.isfinite(ranges))
     assert 0 in hit
     assert BEAMS - 1 in hit
@@ -528,7 +528,7 @@ def test_simulated_landmark_field_recall_precision_centre_error() -> None:
 def test_reversed_scan_direction_gives_the_same_cylinder() -> None:
     """A lidar turning clockwise (negative angle_increment) sees the same centre."""
     centre = np.array([0.9, 0.35])
-    ranges = cast(np.zeros(2), 0.0, [(*centre, 0.06)], [])
+    ranges = cast(np.zeros(2), 0.0, [(float(centre[0]), float(centre[1]), 0.06)], [])
     fwd = scan_of(ranges)
     # beam i of the reversed scan points at -i degrees = beam (360 - i) of the forward one
     rev = ScanSample(0, 0.0, -INC, 0.12, 3.5, np.roll(fwd.ranges[::-1], 1))
