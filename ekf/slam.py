@@ -25,14 +25,11 @@ Each cycle:
    ``mu <- mu + K (z - h(mu))``, ``Sigma <- Sigma - K S K^T``.
 4. **Augment** the state with each new landmark by the inverse measurement model.
 
-The models and their Jacobians are in :mod:`twinslam.ekf.models`.  Three choices are strategies
-beside this core: where the Jacobians are evaluated (:mod:`twinslam.ekf.linearisation`:
-textbook, first estimates, observability constrained), the update of the matched observations
-(one at a time, the poorly linearised ones of close landmarks iterated,
-:mod:`twinslam.ekf.close_landmarks`; or all iterated jointly, :mod:`twinslam.ekf.iterated`),
-and what happens to rejected
-ambiguous observations (:mod:`twinslam.ekf.mixture`).  The storage of ``mu`` and ``Sigma``
-(growable buffers, ``Sigma`` in its lower triangle) is
+The models and their Jacobians are in :mod:`twinslam.ekf.models`.  Where the Jacobians are
+evaluated is a strategy (:mod:`twinslam.ekf.linearisation`: textbook, first estimates,
+observability constrained), and so are the update of the matched observations, what happens to
+rejected ambiguous ones and the merging of duplicates (:mod:`twinslam.ekf.variants`).  The
+storage of ``mu`` and ``Sigma`` (growable buffers, ``Sigma`` in its lower triangle) is
 :class:`twinslam.ekf.covariance.StateGaussian`.
 
 Cost with ``n = d + 2m``: a prediction O(n) (only the robot rows change); a matched observation
@@ -50,17 +47,14 @@ import numpy as np
 
 from twinslam.ekf import models
 from twinslam.ekf.belief import predicted_belief
-from twinslam.ekf.close_landmarks import CloseLandmarkRule
 from twinslam.ekf.config import EkfConfig
 from twinslam.ekf.covariance import StateGaussian, check_pose_covariance
 from twinslam.ekf.errors import EkfInputError
-from twinslam.ekf.iterated import IteratedUpdate
 from twinslam.ekf.linearisation import make_linearisation
 from twinslam.ekf.lost import LostFilter
-from twinslam.ekf.merging import DuplicateMerger
-from twinslam.ekf.mixture import AmbiguousUpdate, MixtureUpdate, RejectAmbiguous
 from twinslam.ekf.range_scale import make_range_model
 from twinslam.ekf.robot_block import make_robot_block
+from twinslam.ekf.variants import make_variants
 from twinslam.frontend.association import AssociationPolicy, LandmarkBelief
 from twinslam.frontend.association.belief import LandmarkKinds
 from twinslam.frontend.association.duplicates import merge_diagnostics
@@ -130,47 +124,11 @@ class EkfSlam:
             robot0, robot_cov0, capacity=cfg.initial_capacity, growth_factor=cfg.growth_factor
         )
         self._lin = make_linearisation(cfg.jacobians, pose0)
-        # the update of the matched observations: all of a batch iterated jointly, or one at a
-        # time with the poorly linearised ones iterated (ekf/close_landmarks.py)
-        self._matched: IteratedUpdate | CloseLandmarkRule = (
-            IteratedUpdate(
-                self._state,
-                iterations=cfg.iterations,
-                tolerance=cfg.iteration_tol,
-                range_model=self._range,
-            )
-            if cfg.iterations > 1
-            else CloseLandmarkRule(
-                self._state,
-                self._correct,
-                ratio=(
-                    cfg.close_ratio
-                    if cfg.close_iterations > 1 and cfg.jacobians == "current"
-                    else math.inf
-                ),
-                iterations=cfg.close_iterations,
-                tolerance=cfg.iteration_tol,
-                range_model=self._range,
-            )
-        )
-        # the mixture update serves the filter's own unknown-association policy only
-        self._ambiguous: AmbiguousUpdate = (
-            MixtureUpdate(
-                self._state,
-                self._correct,
-                gate_d2=cfg.ambiguous_gate_d2,
-                radius_m=cfg.ambiguous_radius_m,
-                max_extent_m=cfg.ambiguous_max_extent_m,
-            )
-            if cfg.ambiguous == "mixture" and policy.name != "known"
-            else RejectAmbiguous()
-        )
-        # landmarks mapped twice: merged after each update (ekf/merging.py)
-        self._merger = (
-            DuplicateMerger(self._state, cfg.merge_gate_d2)
-            if cfg.merge_gate_d2 is not None and policy.name != "known"
-            else None
-        )
+        # the variants beside this core (ekf/variants.py)
+        variants = make_variants(cfg, self._state, self._correct, self._range, policy.name)
+        self._matched = variants.matched
+        self._ambiguous = variants.ambiguous
+        self._merger = variants.merger
         # the consistency monitor and what the filter does when it is lost (ekf/lost.py)
         self._lost = LostFilter(cfg.consistency, cfg.lost, self._state, self._range)
         self._ids: list[int] = []
@@ -290,22 +248,8 @@ class EkfSlam:
         ``dt = (stamp_ns - prev_stamp_ns) / 1e9`` and ``F_x`` gains its columns
         (:mod:`twinslam.ekf.robot_block`).
         """
+        cov_u = step.validate(error=EkfInputError)
         delta = step.delta.as_array()
-        if not np.all(np.isfinite(delta)):
-            raise EkfInputError(
-                f"odometry step at {step.stamp_ns} ns: delta is not finite {delta.tolist()}"
-            )
-        odom = step.odom_pose.as_array()
-        if not np.all(np.isfinite(odom)):
-            raise EkfInputError(
-                f"odometry step at {step.stamp_ns} ns: odom_pose is not finite {odom.tolist()}"
-            )
-        cov_u = check_pose_covariance(step.cov, f"odometry step at {step.stamp_ns} ns")
-        if step.stamp_ns < step.prev_stamp_ns:
-            raise EkfInputError(
-                f"odometry step ends at {step.stamp_ns} ns before it starts "
-                f"({step.prev_stamp_ns} ns)"
-            )
         self._check_time(step.stamp_ns, "odometry step")
 
         if not self._trajectory:

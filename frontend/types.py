@@ -14,7 +14,7 @@ from typing import Any, TypeAlias, TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
-from twinslam.frontend.checks import check_covariances_2x2, require_positive
+from twinslam.frontend.checks import check_covariance, check_covariances_2x2, require_positive
 from twinslam.frontend.diffdrive import (
     TB3_COLLISION_RADIUS_M,
     TB3_LIDAR_X_M,
@@ -278,6 +278,29 @@ class OdometryStep:
     delta: Pose2
     cov: FloatArray
     odom_pose: Pose2
+
+    def validate(
+        self, *, error: type[TwinslamError] = InputError, previous_end_ns: int | None = None
+    ) -> FloatArray:
+        """The one check of an odometry step, made by every back end that takes one: a finite
+        ``delta`` and ``odom_pose``, a finite symmetric positive semi-definite 3x3 ``cov``
+        (returned as a float64 array), a span that does not end before it starts and, given
+        ``previous_end_ns``, does not start before the previous step ended.  Raises ``error``
+        naming the step's stamp."""
+        where = f"odometry step at {self.stamp_ns} ns"
+        for name, pose in (("delta", self.delta), ("odom_pose", self.odom_pose)):
+            values = pose.as_array()
+            if not np.all(np.isfinite(values)):
+                raise error(f"{where}: {name} is not finite {values.tolist()}")
+        cov = check_covariance(self.cov, 3, where, definite=False, error=error)
+        if self.stamp_ns < self.prev_stamp_ns:
+            raise error(f"{where}: ends before it starts (prev_stamp_ns {self.prev_stamp_ns})")
+        if previous_end_ns is not None and self.prev_stamp_ns < previous_end_ns:
+            raise error(
+                f"{where}: starts at {self.prev_stamp_ns} ns, before the previous step ended "
+                f"({previous_end_ns} ns)"
+            )
+        return cov
 
 
 @dataclass(frozen=True, slots=True)

@@ -16,11 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twinslam.frontend.checks import check_covariance, require_finite
 from twinslam.frontend.keyframes import compose_steps
 from twinslam.frontend.se2 import Pose2
 from twinslam.frontend.types import FloatArray, OdometryStep, seconds
-from twinslam.graph.errors import GraphInputError
 from twinslam.graph.noise import adjoint, increment_tangent_cov
 
 
@@ -91,21 +89,3 @@ class KeyframePolicy:
         return pending.distance_m >= self.distance_m or pending.angle_rad >= self.angle_rad
 
 
-def check_step(step: OdometryStep, previous_end_ns: int | None) -> None:
-    """An odometry step the graph can take: finite increment and odometry pose, a positive
-    semi-definite covariance, and a time span that starts where the previous step ended (or
-    later); raises :class:`GraphInputError`."""
-    d, o = step.delta, step.odom_pose
-    where = f"odometry step at {step.stamp_ns} ns"
-    require_finite(f"{where}: increment", error=GraphInputError, x=d.x, y=d.y, theta=d.theta)
-    check_covariance(step.cov, 3, where, definite=False, error=GraphInputError)
-    if step.stamp_ns < step.prev_stamp_ns:
-        raise GraphInputError(
-            f"{where}: ends before it starts (prev_stamp_ns {step.prev_stamp_ns})"
-        )
-    if previous_end_ns is not None and step.prev_stamp_ns < previous_end_ns:
-        raise GraphInputError(
-            f"{where}: starts at {step.prev_stamp_ns} ns, before the previous step ended "
-            f"({previous_end_ns} ns)"
-        )
-    require_finite(f"{where}: odom_pose", error=GraphInputError, x=o.x, y=o.y, theta=o.theta)

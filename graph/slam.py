@@ -70,7 +70,7 @@ from twinslam.graph.batch import GraphBatchSolution, HeldRecord, smooth
 from twinslam.graph.belief import PreGate, candidate_belief, matched_outcome
 from twinslam.graph.config import GraphConfig, RobustKernel
 from twinslam.graph.errors import GraphInputError, GraphSolveError, describe_gtsam_error
-from twinslam.graph.keyframes import KeyframePolicy, check_step
+from twinslam.graph.keyframes import KeyframePolicy
 from twinslam.graph.merging import GraphMerger
 from twinslam.graph.noise import (
     floor_covariance,
@@ -162,7 +162,7 @@ class GraphSlam:
     def predict(self, step: OdometryStep) -> None:
         """Compose ``step`` into the odometry since the last keyframe; add a pose when due."""
         v = self._vars
-        check_step(step, v.odom_stamp_ns)
+        step.validate(error=GraphInputError, previous_end_ns=v.odom_stamp_ns)
         pending = v.pending.add(step)
         first_stamp = v.stamps[0] if v.stamps[0] is not None else step.prev_stamp_ns
         if self._keyframes.due(pending):

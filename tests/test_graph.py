@@ -536,7 +536,7 @@ def test_bad_odometry_is_rejected() -> None:
     slam = new_slam()
     drive(slam, 10)
     before = snapshot(slam)
-    with pytest.raises(GraphInputError, match=r"increment\.x must be a finite number"):
+    with pytest.raises(GraphInputError, match="delta is not finite"):
         slam.predict(step(10, Pose2(float("nan"), 0.0, 0.0), Pose2.identity()))
     with pytest.raises(GraphInputError, match="positive semi-definite"):
         slam.predict(step(10, Pose2(0.1, 0.0, 0.0), Pose2.identity(), -STEP_COV))
