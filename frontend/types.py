@@ -7,6 +7,7 @@ type here is a frozen dataclass, so that what one part hands another cannot chan
 from __future__ import annotations
 
 import enum
+import math
 from collections.abc import Collection, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, TypeAlias, TypeVar
@@ -289,9 +290,9 @@ class OdometryStep:
         naming the step's stamp."""
         where = f"odometry step at {self.stamp_ns} ns"
         for name, pose in (("delta", self.delta), ("odom_pose", self.odom_pose)):
-            values = pose.as_array()
-            if not np.all(np.isfinite(values)):
-                raise error(f"{where}: {name} is not finite {values.tolist()}")
+            values = (pose.x, pose.y, pose.theta)
+            if not all(map(math.isfinite, values)):  # scalars: this runs at every prediction
+                raise error(f"{where}: {name} is not finite {list(values)}")
         cov = check_covariance(self.cov, 3, where, definite=False, error=error)
         if self.stamp_ns < self.prev_stamp_ns:
             raise error(f"{where}: ends before it starts (prev_stamp_ns {self.prev_stamp_ns})")

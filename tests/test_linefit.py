@@ -19,9 +19,9 @@ def _noisy_line(rng: np.random.Generator, n: int) -> np.ndarray:
     phi, rho = rng.uniform(-math.pi, math.pi), rng.uniform(0.5, 4.0)
     normal = np.array([math.cos(phi), math.sin(phi)])
     t = np.sort(rng.uniform(-2.0, 2.0, n))
-    points: np.ndarray = rho * normal + np.outer(t, [-normal[1], normal[0]])
-    noise: np.ndarray = rng.normal(0, 0.01, (n, 2))
-    noisy: np.ndarray = points + noise
+    noisy: np.ndarray = (
+        rho * normal + np.outer(t, [-normal[1], normal[0]]) + rng.normal(0, 0.01, (n, 2))
+    )
     return noisy
 
 
