@@ -15,7 +15,7 @@ and its online ATE: each pose as it was estimated at its time, the figure compar
 filter's), EKF and graph pose NEES mean and median (3 dof), innovations each back end rejected
 (the known-association gate, ``association.known_gate_d2``), EKF observations relinearised by
 the iterated update of close landmarks (``ekf.close_iterations``), and, for lidar + jcbb, the
-landmarks mapped, duplicates and spurious ones (``compare.metrics.map_errors``).  Then the
+landmarks mapped, duplicates and spurious ones (``compare.map_metrics.map_errors``).  Then the
 drift table of each pass (``compare.drift_table``): landmark-free stretches, the error growth per
 metre in them, the pose NEES in them, loop closures and the mean correction at each.
 

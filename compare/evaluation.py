@@ -1,9 +1,10 @@
 """The judge's numbers on a pass: metrics per estimator and parity, as ``metrics.json``.
 
 :func:`evaluate` turns a :class:`RunResult` into an :class:`Evaluation` (all numbers, through
-:mod:`twinslam.compare.metrics` and :mod:`twinslam.compare.parity`); :meth:`Evaluation.metrics`
-is the ``metrics.json`` structure, in which a value that cannot be known (no ground truth, an
-estimator that failed or was not run) is ``None`` (JSON ``null``), never zero.  The figures and
+:mod:`twinslam.compare.metrics`, :mod:`twinslam.compare.map_metrics` and
+:mod:`twinslam.compare.parity`); :meth:`Evaluation.metrics` is the ``metrics.json`` structure,
+in which a value that cannot be known (no ground truth, an estimator that failed or was not
+run) is ``None`` (JSON ``null``), never zero.  The figures and
 the HTML page that show an Evaluation are :mod:`twinslam.compare.report_figures` and
 :mod:`twinslam.compare.report_html`.
 """
@@ -19,18 +20,16 @@ import numpy as np
 
 from twinslam.compare.config import MetricsConfig
 from twinslam.compare.drift_table import DriftTable, drift_table
+from twinslam.compare.map_metrics import MapErrors, map_errors, map_errors_by_kind
 from twinslam.compare.metrics import (
     CONFIDENCE,
     Alignment,
     AssociationScores,
     Consistency,
-    MapErrors,
     NisSeries,
     TrajectoryErrors,
     association_scores,
     consistency,
-    map_errors,
-    map_errors_by_kind,
     nis_series,
     trajectory_errors,
 )

@@ -14,12 +14,12 @@ from evo.core import sync
 from evo.tools import file_interface
 
 from twinslam.compare import report as report_module
+from twinslam.compare.map_metrics import map_errors
 from twinslam.compare.metrics import (
     Alignment,
     association_scores,
     chi2_band,
     consistency,
-    map_errors,
     mean_chi2_band,
     nis_series,
     trajectory_errors,
