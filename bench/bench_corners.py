@@ -33,9 +33,10 @@ import numpy as np
 from scipy.stats import chi2
 
 from twinslam.frontend.corners import CornerConfig, CornerDetector, Segmenter
+from twinslam.frontend.landmarks import LandmarkKind
 from twinslam.frontend.lines import LineConfig
 from twinslam.frontend.se2 import Pose2, wrap_angles
-from twinslam.frontend.types import LandmarkKind, Observations, ScanSample, TruthSample
+from twinslam.frontend.types import Observations, ScanSample, TruthSample
 from twinslam.sim.run import simulate
 from twinslam.sim.scenario import SimNoise, load_scenario
 from twinslam.sim.world import WorldGeometry

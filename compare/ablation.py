@@ -28,8 +28,9 @@ from twinslam.compare.evaluation import Evaluation, evaluate
 from twinslam.compare.outcome import RunResult
 from twinslam.compare.runner import run_config
 from twinslam.ekf.linearisation import JacobianChoice
+from twinslam.frontend.landmarks import TrueLandmarks
 from twinslam.frontend.lines import CompassConfig
-from twinslam.frontend.types import Estimate, FloatArray, Recording, TrueLandmarks
+from twinslam.frontend.types import Estimate, FloatArray, Recording
 from twinslam.sim.run import simulate
 from twinslam.sim.scenario import LidarConfig, Scenario, load_scenario
 

@@ -38,13 +38,8 @@ from twinslam.compare.results import (
     check_output_folder,
     write_result_folder,
 )
-from twinslam.frontend.types import (
-    Decision,
-    FloatArray,
-    LandmarkKind,
-    ScanSample,
-    TrajectoryPoint,
-)
+from twinslam.frontend.landmarks import LandmarkKind
+from twinslam.frontend.types import Decision, FloatArray, ScanSample, TrajectoryPoint
 from twinslam.sim.scenario import scenario_to_yaml
 
 #: The probability inside a 3-sigma ellipse of a 2-D Gaussian (``chi2_2 = 9``).

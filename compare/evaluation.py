@@ -36,7 +36,8 @@ from twinslam.compare.metrics import (
 from twinslam.compare.parity import Parity, parity
 from twinslam.compare.runner import ESTIMATORS, EstimatorRun, RunResult
 from twinslam.frontend.errors import InputError
-from twinslam.frontend.types import Decision, LandmarkKind, TrajectoryPoint
+from twinslam.frontend.landmarks import LandmarkKind
+from twinslam.frontend.types import Decision, TrajectoryPoint
 
 #: How each estimator is named in figures, tables and notes.
 LABELS: Mapping[str, str] = {

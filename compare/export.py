@@ -51,6 +51,7 @@ from rosbags.typesys.stores.ros2_humble import (
 )
 
 from twinslam.compare.geometry import CHI2_95_2DOF, ellipse_points
+from twinslam.frontend.landmarks import TrueLandmarks
 from twinslam.frontend.se2 import Pose2
 from twinslam.frontend.sources.bag_files import (
     BagSink,
@@ -71,14 +72,7 @@ from twinslam.frontend.sources.bag_messages import (
 )
 from twinslam.frontend.sources.bag_topics import BASE_FRAME, MAP_FRAME, ODOM_FRAME
 from twinslam.frontend.sources.bag_writer import write_recording_bag
-from twinslam.frontend.types import (
-    NS_PER_S,
-    Estimate,
-    FloatArray,
-    TrajectoryPoint,
-    TrueLandmarks,
-    TruthSample,
-)
+from twinslam.frontend.types import NS_PER_S, Estimate, FloatArray, TrajectoryPoint, TruthSample
 
 #: The error of both bag writers (one class: the recording writer's, from frontend.sources).
 ExportError = BagWriteError

@@ -26,7 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from twinslam.frontend.types import Decision, LandmarkKind, Observations, UpdateReport
+from twinslam.frontend.landmarks import LandmarkKind
+from twinslam.frontend.types import Decision, Observations, UpdateReport
 
 
 @dataclass

@@ -17,13 +17,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from twinslam.frontend.types import (
-    FloatArray,
-    IntArray,
-    LandmarkKind,
-    TrueLandmarks,
-    kind_codes,
-)
+from twinslam.frontend.landmarks import LandmarkKind, TrueLandmarks, kind_codes
+from twinslam.frontend.types import FloatArray, IntArray
 
 
 @dataclass(frozen=True)

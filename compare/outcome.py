@@ -8,12 +8,12 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from twinslam.frontend.consistency import ConsistencyRecord
+from twinslam.frontend.landmarks import TrueLandmarks
 from twinslam.frontend.se2 import Pose2
 from twinslam.frontend.types import (
     Estimate,
     ObservationOutcome,
     TrajectoryPoint,
-    TrueLandmarks,
     TruthSample,
     UpdateReport,
 )

@@ -20,8 +20,9 @@ from twinslam.compare import drift_events
 from twinslam.compare.evaluation import LABELS, EstimatorEvaluation, Evaluation
 from twinslam.compare.geometry import ellipse_points
 from twinslam.compare.metrics import CONFIDENCE, Alignment, chi2_band
+from twinslam.frontend.landmarks import LandmarkKind
 from twinslam.frontend.se2 import wrap_angles
-from twinslam.frontend.types import FloatArray, LandmarkKind
+from twinslam.frontend.types import FloatArray
 
 COLOURS: Mapping[str, str] = {
     "truth": "red",

@@ -27,16 +27,10 @@ import numpy as np
 
 from twinslam.compare.geometry import PoseTrack
 from twinslam.frontend.errors import ConfigError
+from twinslam.frontend.landmarks import TrueLandmarks
 from twinslam.frontend.pipeline import FrontEnd
 from twinslam.frontend.se2 import Pose2
-from twinslam.frontend.types import (
-    LandmarkSample,
-    Observations,
-    Recording,
-    ScanSample,
-    TrueLandmarks,
-    seconds,
-)
+from twinslam.frontend.types import LandmarkSample, Observations, Recording, ScanSample, seconds
 
 
 class TruthLabels:

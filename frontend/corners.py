@@ -45,15 +45,11 @@ import numpy as np
 from twinslam.frontend.checks import require_choice, require_nonnegative, require_positive
 from twinslam.frontend.errors import ConfigError
 from twinslam.frontend.hough import HoughConfig, HoughExtractor
+from twinslam.frontend.landmarks import LandmarkKind
 from twinslam.frontend.lines import LineConfig, LineExtractor, LineFeatures, LineSegment
+from twinslam.frontend.robot_description import RobotDescription
 from twinslam.frontend.se2 import Pose2, wrap_angle
-from twinslam.frontend.types import (
-    FloatArray,
-    LandmarkKind,
-    Observations,
-    RobotDescription,
-    ScanSample,
-)
+from twinslam.frontend.types import FloatArray, Observations, ScanSample
 from twinslam.frontend.vertices import (
     Cov2,
     Point,

@@ -73,6 +73,7 @@ import numpy as np
 from twinslam.frontend.circle_fit import center_covariances, empty_float, offsets_of, sums
 from twinslam.frontend.cylinder_config import DetectorConfig
 from twinslam.frontend.cylinder_fits import fit_clusters, fixed_radius
+from twinslam.frontend.robot_description import RobotDescription
 from twinslam.frontend.scan_clusters import (
     check_scan,
     cluster_points,
@@ -80,7 +81,7 @@ from twinslam.frontend.scan_clusters import (
     is_full_circle,
     valid_beams,
 )
-from twinslam.frontend.types import FloatArray, IntArray, Observations, RobotDescription, ScanSample
+from twinslam.frontend.types import FloatArray, IntArray, Observations, ScanSample
 
 log = logging.getLogger(__name__)
 

@@ -29,8 +29,9 @@ from twinslam.frontend.checks import require_positive
 from twinslam.frontend.errors import ConfigError
 from twinslam.frontend.linefit import LineSegment, fit_lines
 from twinslam.frontend.lines import LineConfig
+from twinslam.frontend.robot_description import RobotDescription
 from twinslam.frontend.se2 import Pose2
-from twinslam.frontend.types import FloatArray, RobotDescription, ScanSample
+from twinslam.frontend.types import FloatArray, ScanSample
 
 
 @dataclass(frozen=True, slots=True)

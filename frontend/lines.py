@@ -27,9 +27,10 @@ import numpy as np
 from twinslam.frontend.checks import require_positive
 from twinslam.frontend.errors import ConfigError, InputError
 from twinslam.frontend.linefit import LineSegment, fit_line, fit_lines
+from twinslam.frontend.robot_description import RobotDescription
 from twinslam.frontend.se2 import Pose2, wrap_angle
 from twinslam.frontend.split_merge import split_and_merge
-from twinslam.frontend.types import FloatArray, Observations, RobotDescription, ScanSample
+from twinslam.frontend.types import FloatArray, Observations, ScanSample
 from twinslam.frontend.vertices import Wall, end_gaps, intersection, meeting_pairs, to_range_bearing
 
 __all__ = [

@@ -16,15 +16,9 @@ import numpy as np
 
 from twinslam.frontend.errors import InputError
 from twinslam.frontend.noise import VelocityNoise, WheelNoise
+from twinslam.frontend.robot_description import RobotDescription
 from twinslam.frontend.se2 import Pose2, integrate_twist
-from twinslam.frontend.types import (
-    FloatArray,
-    OdometryStep,
-    RobotDescription,
-    VelocitySample,
-    WheelSample,
-    seconds,
-)
+from twinslam.frontend.types import FloatArray, OdometryStep, VelocitySample, WheelSample, seconds
 
 _SMALL = 1e-6
 

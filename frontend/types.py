@@ -2,6 +2,8 @@
 
 Time is integer nanoseconds (``stamp_ns``) everywhere.  Arrays are float64 numpy arrays; every
 type here is a frozen dataclass, so that what one part hands another cannot change under it.
+The robot description is in :mod:`twinslam.frontend.robot_description`, the landmark kinds and
+the true map in :mod:`twinslam.frontend.landmarks`.
 """
 
 from __future__ import annotations
@@ -15,16 +17,10 @@ from typing import Any, TypeAlias, TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
-from twinslam.frontend.checks import check_covariance, check_covariances_2x2, require_positive
-from twinslam.frontend.diffdrive import (
-    TB3_COLLISION_RADIUS_M,
-    TB3_LIDAR_X_M,
-    TB3_TICKS_PER_REV,
-    TB3_TRACK_WIDTH_M,
-    TB3_WHEEL_RADIUS_M,
-    DiffDrive,
-)
+from twinslam.frontend.checks import check_covariance, check_covariances_2x2
 from twinslam.frontend.errors import ConfigError, InputError, TwinslamError
+from twinslam.frontend.landmarks import LandmarkKind, TrueLandmarks, kind_codes
+from twinslam.frontend.robot_description import RobotDescription
 from twinslam.frontend.se2 import Pose2
 
 FloatArray = NDArray[np.float64]
@@ -41,32 +37,6 @@ def seconds(stamp_ns: int) -> float:
 def to_ns(t_s: float) -> int:
     """Seconds to integer nanoseconds (rounded to the nearest nanosecond)."""
     return round(t_s * NS_PER_S)
-
-
-# --------------------------------------------------------------------------------------------
-# robot description
-# --------------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True, slots=True)
-class RobotDescription:
-    """What the software needs to know about the robot (TurtleBot3 Burger defaults).
-
-    ``lidar_mount`` is ``T_base_footprint_base_scan``: the lidar's pose in the base frame.
-    """
-
-    wheel_radius_m: float = TB3_WHEEL_RADIUS_M
-    track_width_m: float = TB3_TRACK_WIDTH_M
-    ticks_per_rev: int = TB3_TICKS_PER_REV
-    collision_radius_m: float = TB3_COLLISION_RADIUS_M
-    lidar_mount: Pose2 = field(default_factory=lambda: Pose2(TB3_LIDAR_X_M, 0.0, 0.0))
-
-    def __post_init__(self) -> None:
-        self.drive()  # validates radius, track and ticks
-        require_positive("robot", collision_radius_m=self.collision_radius_m)
-
-    def drive(self) -> DiffDrive:
-        return DiffDrive(self.wheel_radius_m, self.track_width_m, self.ticks_per_rev)
 
 
 # --------------------------------------------------------------------------------------------
@@ -141,69 +111,6 @@ class TruthSample:
 
 Sample: TypeAlias = WheelSample | VelocitySample | ScanSample | LandmarkSample | TruthSample
 S = TypeVar("S", WheelSample, VelocitySample, ScanSample, LandmarkSample, TruthSample)
-
-
-class LandmarkKind(enum.IntEnum):
-    """What a point landmark is.  Observations, mapped landmarks and true landmarks carry it
-    (as ``int64`` arrays of these codes); association never pairs landmarks of different
-    kinds, and the judge scores each kind against the true landmarks of that kind.
-
-    - ``CYLINDER``: the centre of a pole (lidar cylinder detector, or the simulator's fake
-      landmark sensor, which measures the same centres);
-    - ``CORNER``: where two walls meet;
-    - ``DOOR_EDGE``: the end of a wall next to an opening (a door jamb);
-    - ``SENSOR``: a landmark a dataset's own sensor reports (a camera's marker).
-    """
-
-    CYLINDER = 0
-    CORNER = 1
-    DOOR_EDGE = 2
-    SENSOR = 3
-
-    @property
-    def label(self) -> str:
-        return self.name.lower()
-
-
-def kind_codes(kinds: IntArray | None, count: int) -> IntArray:
-    """``kinds`` as an ``int64`` array of ``count`` codes; ``None`` means all cylinders."""
-    if kinds is None:
-        return np.zeros(count, dtype=np.int64)
-    return np.asarray(kinds, dtype=np.int64)
-
-
-@dataclass(frozen=True, slots=True)
-class TrueLandmarks:
-    """The true map, where a source knows it: ids, centres ``(m, 2)`` [m], radii [m] (0 for a
-    corner or door edge) and :class:`LandmarkKind` codes (``None``: all cylinders)."""
-
-    ids: IntArray
-    positions: FloatArray
-    radii_m: FloatArray
-    kinds: IntArray | None = None
-
-    def kind_array(self) -> IntArray:
-        return kind_codes(self.kinds, len(self.ids))
-
-    def of_kinds(self, kinds: Collection[int]) -> TrueLandmarks:
-        """The true landmarks of the given kinds only."""
-        keep = np.isin(self.kind_array(), np.asarray(list(kinds), dtype=np.int64))
-        return TrueLandmarks(
-            self.ids[keep], self.positions[keep], self.radii_m[keep], self.kind_array()[keep]
-        )
-
-    @staticmethod
-    def join(*parts: TrueLandmarks | None) -> TrueLandmarks | None:
-        """The union of several true maps (``None`` when every part is ``None``)."""
-        given = [p for p in parts if p is not None]
-        if not given:
-            return None
-        return TrueLandmarks(
-            np.concatenate([p.ids for p in given]).astype(np.int64),
-            np.vstack([np.asarray(p.positions).reshape(-1, 2) for p in given]),
-            np.concatenate([p.radii_m for p in given]).astype(np.float64),
-            np.concatenate([p.kind_array() for p in given]),
-        )
 
 
 @dataclass(frozen=True)

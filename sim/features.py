@@ -15,7 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from twinslam.frontend.types import FloatArray, LandmarkKind, TrueLandmarks
+from twinslam.frontend.landmarks import LandmarkKind, TrueLandmarks
+from twinslam.frontend.types import FloatArray
 from twinslam.sim.scenario import World
 
 #: Ids of wall features start here, apart from the cylinders' ids.

@@ -16,13 +16,13 @@ from typing import Any
 import numpy as np
 
 from twinslam.frontend.config import to_dict
+from twinslam.frontend.landmarks import TrueLandmarks
 from twinslam.frontend.se2 import Pose2
 from twinslam.frontend.types import (
     LandmarkSample,
     Recording,
     Sample,
     ScanSample,
-    TrueLandmarks,
     TruthSample,
     WheelSample,
 )

@@ -39,8 +39,9 @@ from twinslam.frontend.config import build, dump_parameters, load_parameters, to
 from twinslam.frontend.diffdrive import TB3_MOTOR_CMD_MAX, TB3_MOTOR_CMD_RAD_S
 from twinslam.frontend.errors import ConfigError
 from twinslam.frontend.noise import RangeBearingNoise, WheelNoise
+from twinslam.frontend.robot_description import RobotDescription
 from twinslam.frontend.se2 import Pose2
-from twinslam.frontend.types import FloatArray, IntArray, RobotDescription
+from twinslam.frontend.types import FloatArray, IntArray
 from twinslam.sim.events import EventsConfig
 
 #: The node name written into scenario files (any single node name is accepted on reading).

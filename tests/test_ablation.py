@@ -14,8 +14,9 @@ import pytest
 from tests.test_report_browser import CHECK, CHROMIUM, _rendered_images
 from twinslam.compare.ablation import corner_angle_errors_deg
 from twinslam.compare.cli import main
+from twinslam.frontend.landmarks import LandmarkKind, TrueLandmarks
 from twinslam.frontend.se2 import Pose2
-from twinslam.frontend.types import Estimate, LandmarkKind, TrueLandmarks
+from twinslam.frontend.types import Estimate
 
 
 def test_corner_angles_of_a_map() -> None:

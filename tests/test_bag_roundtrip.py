@@ -16,6 +16,8 @@ import numpy as np
 import pytest
 from rosbags.highlevel import AnyReader
 
+from twinslam.frontend.landmarks import TrueLandmarks
+from twinslam.frontend.robot_description import RobotDescription
 from twinslam.frontend.se2 import Pose2, quaternion_to_yaw
 from twinslam.frontend.sources.bag_files import Storage
 from twinslam.frontend.sources.bag_topics import DEFAULT_TOPICS, WHEEL_JOINTS
@@ -24,10 +26,8 @@ from twinslam.frontend.types import (
     NS_PER_S,
     LandmarkSample,
     Recording,
-    RobotDescription,
     Sample,
     ScanSample,
-    TrueLandmarks,
     TruthSample,
     VelocitySample,
     WheelSample,

@@ -23,6 +23,8 @@ from twinslam.compare.export import (
     write_result_bag,
 )
 from twinslam.frontend.errors import ConfigError, SourceError
+from twinslam.frontend.landmarks import TrueLandmarks
+from twinslam.frontend.robot_description import RobotDescription
 from twinslam.frontend.se2 import Pose2, quaternion_to_yaw, yaw_to_quaternion
 from twinslam.frontend.sources.rosbag import (
     BagOptions,
@@ -36,11 +38,9 @@ from twinslam.frontend.types import (
     Estimate,
     LandmarkSample,
     Recording,
-    RobotDescription,
     Sample,
     ScanSample,
     TrajectoryPoint,
-    TrueLandmarks,
     TruthSample,
     VelocitySample,
     WheelSample,

@@ -34,7 +34,9 @@ from twinslam.frontend.backend import Backend
 from twinslam.frontend.dead_reckoning import OdometryOnly
 from twinslam.frontend.errors import InputError
 from twinslam.frontend.keyframes import KeyframeConfig, Keyframer, compose_steps
+from twinslam.frontend.landmarks import TrueLandmarks
 from twinslam.frontend.pipeline import FrontEnd
+from twinslam.frontend.robot_description import RobotDescription
 from twinslam.frontend.se2 import Pose2, Twist2D, integrate_twist
 from twinslam.frontend.types import (
     Decision,
@@ -44,9 +46,7 @@ from twinslam.frontend.types import (
     Observations,
     OdometryStep,
     Recording,
-    RobotDescription,
     TrajectoryPoint,
-    TrueLandmarks,
     TruthSample,
     UpdateReport,
     WheelSample,

@@ -8,15 +8,9 @@ import pytest
 
 from twinslam.frontend.conditioning import ConditioningConfig, condition, correct_ranges, prepare
 from twinslam.frontend.errors import ConfigError
+from twinslam.frontend.robot_description import RobotDescription
 from twinslam.frontend.se2 import Pose2
-from twinslam.frontend.types import (
-    LandmarkSample,
-    Recording,
-    RobotDescription,
-    Sample,
-    TruthSample,
-    VelocitySample,
-)
+from twinslam.frontend.types import LandmarkSample, Recording, Sample, TruthSample, VelocitySample
 
 
 def _recording() -> Recording:

@@ -12,8 +12,8 @@ import pytest
 from twinslam.frontend.config import build, dump_parameters, load_parameters, to_dict
 from twinslam.frontend.errors import ConfigError
 from twinslam.frontend.noise import RangeBearingNoise, WheelNoise
+from twinslam.frontend.robot_description import RobotDescription
 from twinslam.frontend.se2 import Pose2
-from twinslam.frontend.types import RobotDescription
 
 
 @dataclass(frozen=True)

@@ -16,17 +16,11 @@ from twinslam.frontend.association import AssociationConfig, LandmarkBelief, mak
 from twinslam.frontend.corners import CornerConfig, CornerDetector
 from twinslam.frontend.errors import InputError
 from twinslam.frontend.hough import HoughExtractor
+from twinslam.frontend.landmarks import LandmarkKind
 from twinslam.frontend.lines import LineConfig, LineExtractor
 from twinslam.frontend.pipeline import SENSORS
 from twinslam.frontend.se2 import Pose2, wrap_angles
-from twinslam.frontend.types import (
-    Decision,
-    LandmarkKind,
-    Observations,
-    Recording,
-    ScanSample,
-    TruthSample,
-)
+from twinslam.frontend.types import Decision, Observations, Recording, ScanSample, TruthSample
 from twinslam.graph.slam import GraphConfig, GraphSlam
 from twinslam.sim.features import wall_features
 from twinslam.sim.robot import simulate_motion

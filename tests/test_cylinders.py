@@ -16,8 +16,9 @@ from twinslam.frontend.circle_fit import fit_circles, refine_fixed_radius
 from twinslam.frontend.cylinder_config import DetectorConfig
 from twinslam.frontend.cylinders import CylinderDetector, Detections
 from twinslam.frontend.errors import ConfigError, InputError
+from twinslam.frontend.robot_description import RobotDescription
 from twinslam.frontend.se2 import Pose2, wrap_angle
-from twinslam.frontend.types import FloatArray, RobotDescription, ScanSample
+from twinslam.frontend.types import FloatArray, ScanSample
 
 BEAMS = 360
 INC = math.radians(1.0)

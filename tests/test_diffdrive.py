@@ -15,8 +15,8 @@ from twinslam.frontend.diffdrive import (
     motor_rate,
 )
 from twinslam.frontend.errors import ConfigError, InputError
+from twinslam.frontend.robot_description import RobotDescription
 from twinslam.frontend.se2 import Pose2, Twist2D
-from twinslam.frontend.types import RobotDescription
 
 TB3 = DiffDrive()
 

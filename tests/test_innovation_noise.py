@@ -7,13 +7,8 @@ import numpy as np
 import pytest
 
 from twinslam.compare.innovation_noise import InnovationNoise
-from twinslam.frontend.types import (
-    Decision,
-    LandmarkKind,
-    ObservationOutcome,
-    Observations,
-    UpdateReport,
-)
+from twinslam.frontend.landmarks import LandmarkKind
+from twinslam.frontend.types import Decision, ObservationOutcome, Observations, UpdateReport
 
 
 def _frame(rng: np.random.Generator, stamp: int, r_true: np.ndarray, r_conf: np.ndarray):

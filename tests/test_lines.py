@@ -16,8 +16,9 @@ from twinslam.frontend.lines import (
     StructuralCompass,
     fit_line,
 )
+from twinslam.frontend.robot_description import RobotDescription
 from twinslam.frontend.se2 import Pose2, wrap_angle
-from twinslam.frontend.types import RobotDescription, ScanSample
+from twinslam.frontend.types import ScanSample
 
 ROBOT = RobotDescription()
 HALF = 1.5  # a 3 m x 3 m room centred on the origin

@@ -15,8 +15,9 @@ from twinslam.frontend.odometry import (
     WheelOdometry,
     increment_jacobian,
 )
+from twinslam.frontend.robot_description import RobotDescription
 from twinslam.frontend.se2 import Pose2, Twist2D, integrate_twist
-from twinslam.frontend.types import RobotDescription, VelocitySample, WheelSample
+from twinslam.frontend.types import VelocitySample, WheelSample
 
 ROBOT = RobotDescription()
 

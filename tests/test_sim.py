@@ -21,15 +21,9 @@ from twinslam.frontend.diffdrive import TB3_MOTOR_CMD_RAD_S
 from twinslam.frontend.errors import ConfigError
 from twinslam.frontend.noise import RangeBearingNoise, WheelNoise
 from twinslam.frontend.odometry import WheelOdometry
+from twinslam.frontend.robot_description import RobotDescription
 from twinslam.frontend.se2 import Pose2, Twist2D, wrap_angle
-from twinslam.frontend.types import (
-    LandmarkSample,
-    Recording,
-    RobotDescription,
-    ScanSample,
-    TruthSample,
-    WheelSample,
-)
+from twinslam.frontend.types import LandmarkSample, Recording, ScanSample, TruthSample, WheelSample
 from twinslam.sim.commands import SequenceSource
 from twinslam.sim.robot import simulate_motion
 from twinslam.sim.run import simulate

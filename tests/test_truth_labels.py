@@ -13,15 +13,10 @@ from twinslam.compare.runner import run_config
 from twinslam.compare.truth_labels import TruthLabels
 from twinslam.frontend.association.config import AssociationConfig
 from twinslam.frontend.errors import ConfigError
+from twinslam.frontend.landmarks import LandmarkKind, TrueLandmarks
+from twinslam.frontend.robot_description import RobotDescription
 from twinslam.frontend.se2 import Pose2
-from twinslam.frontend.types import (
-    LandmarkKind,
-    Observations,
-    Recording,
-    RobotDescription,
-    TrueLandmarks,
-    TruthSample,
-)
+from twinslam.frontend.types import Observations, Recording, TruthSample
 
 S = 1_000_000_000
 

@@ -20,12 +20,13 @@ from typing import Any
 import numpy as np
 
 from twinslam.frontend.errors import SourceError
+from twinslam.frontend.robot_description import RobotDescription
 from twinslam.frontend.sources.bag_index import guard, open_bag, topic_types
 from twinslam.frontend.sources.bag_motion import wheel_pair_samples
 from twinslam.frontend.sources.bag_reader import read_bag
 from twinslam.frontend.sources.bag_roles import plan_roles
 from twinslam.frontend.sources.bag_topics import BagOptions
-from twinslam.frontend.types import NS_PER_S, FloatArray, RobotDescription, VelocitySample
+from twinslam.frontend.types import NS_PER_S, FloatArray, VelocitySample
 
 
 @dataclass(frozen=True, slots=True)

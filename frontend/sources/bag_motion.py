@@ -29,16 +29,11 @@ import numpy as np
 
 from twinslam.frontend.noise import VelocityNoise
 from twinslam.frontend.odometry import VelocityOdometry
+from twinslam.frontend.robot_description import RobotDescription
 from twinslam.frontend.se2 import Pose2, log_pose
 from twinslam.frontend.sources.bag_decode import planar_pose, stamp_ns
 from twinslam.frontend.sources.bag_topics import TWIST_STAMPED, BagOptions
-from twinslam.frontend.types import (
-    NS_PER_S,
-    RobotDescription,
-    TruthSample,
-    VelocitySample,
-    WheelSample,
-)
+from twinslam.frontend.types import NS_PER_S, TruthSample, VelocitySample, WheelSample
 
 #: The noise of a commanded velocity as a model of the executed one: a drive reaches a command
 #: late and only roughly (acceleration limits, slip, the controller's error), so the errors are

@@ -25,6 +25,7 @@ import numpy as np
 
 from twinslam.frontend.config import to_dict
 from twinslam.frontend.errors import SourceError
+from twinslam.frontend.robot_description import RobotDescription
 from twinslam.frontend.scan_matching import ScanOdometry
 from twinslam.frontend.se2 import Pose2, log_pose
 from twinslam.frontend.sources.bag_decode import (
@@ -44,14 +45,7 @@ from twinslam.frontend.sources.bag_motion import (
 )
 from twinslam.frontend.sources.bag_roles import FLAGS, Plan
 from twinslam.frontend.sources.bag_topics import ROBOT_BASE_FRAMES, BagOptions
-from twinslam.frontend.types import (
-    NS_PER_S,
-    FloatArray,
-    RobotDescription,
-    ScanSample,
-    VelocitySample,
-    WheelSample,
-)
+from twinslam.frontend.types import NS_PER_S, FloatArray, ScanSample, VelocitySample, WheelSample
 
 #: A robot that moves less than this over a whole recording [m] ...
 STATIONARY_M = 0.01

@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from twinslam.frontend.errors import SourceError
+from twinslam.frontend.robot_description import RobotDescription
 from twinslam.frontend.se2 import Pose2
 from twinslam.frontend.sources.bag_decode import (
     Report,
@@ -67,13 +68,7 @@ from twinslam.frontend.sources.bag_topics import (
     TF_MESSAGE,
     BagOptions,
 )
-from twinslam.frontend.types import (
-    Recording,
-    RobotDescription,
-    Sample,
-    ScanSample,
-    TruthSample,
-)
+from twinslam.frontend.types import Recording, Sample, ScanSample, TruthSample
 
 logger = logging.getLogger(__name__)
 

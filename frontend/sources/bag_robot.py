@@ -18,10 +18,10 @@ from typing import Any
 
 from twinslam.frontend.config import build, load_yaml
 from twinslam.frontend.errors import ConfigError
+from twinslam.frontend.robot_description import RobotDescription
 from twinslam.frontend.se2 import Pose2, wrap_angle
 from twinslam.frontend.sources.bag_decode import planar_pose
 from twinslam.frontend.sources.bag_topics import ROBOT_BASE_FRAMES
-from twinslam.frontend.types import RobotDescription
 
 # --------------------------------------------------------------------------------------------
 # robot description from a ROS 2 parameter file

@@ -24,8 +24,10 @@ import yaml
 
 from twinslam.frontend.config import build, load_yaml, to_dict
 from twinslam.frontend.errors import ConfigError, SourceError
+from twinslam.frontend.landmarks import TrueLandmarks
+from twinslam.frontend.robot_description import RobotDescription
 from twinslam.frontend.se2 import Pose2
-from twinslam.frontend.types import Recording, RobotDescription, TrueLandmarks
+from twinslam.frontend.types import Recording
 
 SIDECAR_SUFFIX = ".twinslam.yaml"
 SIDECAR_FORMAT = "twinslam-recording"

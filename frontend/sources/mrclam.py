@@ -59,15 +59,15 @@ import numpy as np
 
 from twinslam.frontend.config import load_parameters
 from twinslam.frontend.errors import SourceError
+from twinslam.frontend.landmarks import TrueLandmarks
+from twinslam.frontend.robot_description import RobotDescription
 from twinslam.frontend.se2 import Pose2
 from twinslam.frontend.types import (
     FloatArray,
     IntArray,
     LandmarkSample,
     Recording,
-    RobotDescription,
     Sample,
-    TrueLandmarks,
     TruthSample,
     VelocitySample,
 )
