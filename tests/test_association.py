@@ -4,6 +4,7 @@ landmark next to an old one) and a cluttered case where joint compatibility wins
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 from typing import Any
@@ -365,6 +366,48 @@ def test_jcbb_ambiguity_radius_leaves_a_neighbour_swap_to_the_best_hypothesis() 
     assert decisions(near) == [(Decision.MATCHED, 10)]
     strict = jcbb(jcbb_ambiguity_margin_d2=4.0).associate(obs, bel)
     assert decisions(strict) == [(Decision.REJECTED, None)]
+
+
+#: a landmark 6 m ahead and one at the same range 0.32 rad (1.9 m) to its left
+LOOK_ALIKE = [[6.0, 0.0], [6.0 * math.cos(0.32), 6.0 * math.sin(0.32)]]
+
+
+def _after_a_blind_turn(stamp_s: float) -> tuple[Observations, LandmarkBelief]:
+    """One landmark seen at 6 m straight ahead while the belief's heading is 0.32 rad off: the
+    drifted heading predicts a landmark 1.9 m to the side of the seen one where the seen one is,
+    and the seen one still inside its gate (``d2`` about 12)."""
+    truth = Pose2.identity()
+    bel = belief(Pose2(0.0, 0.0, 0.32), LOOK_ALIKE, pose_std=(0.05, 0.05, 0.09))
+    obs = observe(truth, [[6.0, 0.0]])
+    return dataclasses.replace(obs, stamp_ns=int(stamp_s * 1e9)), bel
+
+
+def test_jcbb_after_a_blind_stretch_rejects_a_sighting_two_parts_of_the_map_explain() -> None:
+    obs, bel = _after_a_blind_turn(0.0)
+    d2 = innovations(obs, bel).d2[0]
+    assert d2[1] < 1.0 < 4.0 < d2[0] < 16.0  # the wrong one fits best, the right one gates
+    seen = observe(Pose2.identity(), LOOK_ALIKE)  # both seen at t = 0 s
+    fields = {"jcbb_ambiguity_margin_d2": 4.0, "jcbb_ambiguity_radius_m": 0.5}
+    for after, expected in ((None, (Decision.MATCHED, 11)), (20.0, (Decision.REJECTED, None))):
+        policy = jcbb(jcbb_reacquire_after_s=after, **fields)
+        first = policy.associate(seen, belief(Pose2.identity(), LOOK_ALIKE))
+        assert decisions(first) == [(Decision.MATCHED, 10), (Decision.MATCHED, 11)]
+        soon = policy.associate(_after_a_blind_turn(5.0)[0], bel)  # not blind: margin 4
+        assert decisions(soon) == [(Decision.MATCHED, 11)]
+        late = policy.associate(_after_a_blind_turn(30.0)[0], bel)  # 25 s without a pairing
+        assert decisions(late) == [expected]
+    assert policy.diagnostics()["jcbb_reacquire_searches"] == 1
+    assert policy.diagnostics()["jcbb_reacquire_dropped"] == 1
+    # the re-acquisition lasts until a pairing is kept: a sighting only one landmark explains
+    # (the belief's heading right again) is paired, and the normal margin is back
+    right = policy.associate(
+        dataclasses.replace(seen, stamp_ns=31 * 10**9), belief(Pose2.identity(), LOOK_ALIKE)
+    )
+    assert decisions(right) == [(Decision.MATCHED, 10), (Decision.MATCHED, 11)]
+    assert policy.diagnostics()["jcbb_reacquire_searches"] == 2
+    again = policy.associate(_after_a_blind_turn(32.0)[0], bel)
+    assert decisions(again) == [(Decision.MATCHED, 11)]
+    assert policy.diagnostics()["jcbb_reacquire_searches"] == 2
 
 
 def _joint_d2(obs: Observations, bel: LandmarkBelief, pairs: list[tuple[int, int]]) -> float:

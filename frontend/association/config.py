@@ -154,6 +154,11 @@ class AssociationConfig:
       jointly compatible and within this much joint ``D2`` of the best, pairs that observation
       with a landmark farther than the radius from the best's (:class:`JcbbPolicy`); a margin
       of 0 (the default) is the classic JCBB, which always commits to its best hypothesis.
+    - ``jcbb_reacquire_after_s`` (``None``: off) / ``jcbb_reacquire_margin_d2``: after a blind
+      stretch (no pairing by ``jcbb`` for at least this long, once it has paired), the
+      ambiguity margin of the next searches is ``jcbb_reacquire_margin_d2`` instead of
+      ``jcbb_ambiguity_margin_d2``, until a pairing is kept (:class:`JcbbPolicy`, "After a blind
+      stretch").
     - ``jcbb_unpaired_cost_d2``: what leaving an observation unpaired costs in ``jcbb``'s
       ranking of hypotheses, in units of joint ``D2``.  Infinite (the default) is the classic
       JCBB: the most pairings win, then the least ``D2``.  Finite, the best hypothesis is the one
@@ -173,6 +178,8 @@ class AssociationConfig:
     jcbb_ambiguity_margin_d2: float = 0.0
     jcbb_ambiguity_radius_m: float = 0.0
     jcbb_unpaired_cost_d2: float = math.inf
+    jcbb_reacquire_after_s: float | None = None
+    jcbb_reacquire_margin_d2: float = 16.0
     careful: CarefulConfig = dataclasses.field(default_factory=CarefulConfig)
 
     def __post_init__(self) -> None:
@@ -187,6 +194,10 @@ class AssociationConfig:
         )
         if self.jcbb_max_time_s is not None:
             require_positive("AssociationConfig", jcbb_max_time_s=self.jcbb_max_time_s)
+        if self.jcbb_reacquire_after_s is not None:
+            require_positive(
+                "AssociationConfig", jcbb_reacquire_after_s=self.jcbb_reacquire_after_s
+            )
         if self.known_gate_d2 is not None:
             require_positive("AssociationConfig", known_gate_d2=self.known_gate_d2)
         if self.new_gate_d2 < self.match_gate_d2:
@@ -198,6 +209,7 @@ class AssociationConfig:
             "AssociationConfig",
             jcbb_ambiguity_margin_d2=self.jcbb_ambiguity_margin_d2,
             jcbb_ambiguity_radius_m=self.jcbb_ambiguity_radius_m,
+            jcbb_reacquire_margin_d2=self.jcbb_reacquire_margin_d2,
         )
         require_positive(
             "AssociationConfig", allow_inf=True, jcbb_unpaired_cost_d2=self.jcbb_unpaired_cost_d2

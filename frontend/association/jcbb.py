@@ -76,6 +76,20 @@ class JcbbPolicy:
     matched alone must pass.  The bound cuts a branch once its ``D2`` plus the cost of the
     observations it left unpaired reaches the best score (plus the ambiguity margin when
     rivals are kept); rivals are the hypotheses within the margin of the best score.
+
+    **After a blind stretch** (``jcbb_reacquire_after_s`` set).  When the robot has seen nothing
+    it could pair for that long, its pose may be off by more than its covariance says: odometry
+    through a long turn errs by more than its noise model admits, and then the first sighting
+    can fit a wrong landmark better than the right one, because the wrong one happens to stand
+    where the drifted pose predicts.  A small margin then commits to it, every later match
+    follows the wrong pose, and the map is built a second time.  So from the first search
+    after such a stretch until a pairing is kept, the ambiguity margin is
+    ``jcbb_reacquire_margin_d2`` (at ``match_gate_d2``: any rival hypothesis that pairs an
+    observation with a far landmark and is not worse by a whole gate): a lone sighting that two
+    parts of the map explain is rejected, and the robot re-acquires the map from a sighting, or
+    a constellation, that only one part explains.  Before the first pairing of a run there is
+    no map to re-acquire.  :meth:`diagnostics` counts these searches and the pairings they
+    dropped.
     """
 
     name = "jcbb"
@@ -89,15 +103,33 @@ class JcbbPolicy:
         self._searches = 0
         self._node_stops = 0
         self._time_stops = 0
+        self._last_paired_ns: int | None = None
+        self._reacquiring = 0
+        self._reacquire_dropped = 0
 
     def diagnostics(self) -> dict[str, float]:
         """Joint searches run, and those the node budget or the wall-clock safety stop cut
-        short (a run with ``jcbb_time_stops`` above 0 is not reproducible from its config)."""
-        return {
+        short (a run with ``jcbb_time_stops`` above 0 is not reproducible from its config);
+        with ``jcbb_reacquire_after_s``, the searches after a blind stretch and the pairings
+        they dropped as ambiguous."""
+        out = {
             "jcbb_searches": self._searches,
             "jcbb_node_stops": self._node_stops,
             "jcbb_time_stops": self._time_stops,
         }
+        if self.config.jcbb_reacquire_after_s is not None:
+            out["jcbb_reacquire_searches"] = self._reacquiring
+            out["jcbb_reacquire_dropped"] = self._reacquire_dropped
+        return out
+
+    def _margin(self, stamp_ns: int) -> tuple[float, bool]:
+        """The ambiguity margin of a search at ``stamp_ns``, and whether it follows a blind
+        stretch (class docstring)."""
+        after = self.config.jcbb_reacquire_after_s
+        last = self._last_paired_ns
+        if after is not None and last is not None and stamp_ns - last >= after * 1e9:
+            return self.config.jcbb_reacquire_margin_d2, True
+        return self.config.jcbb_ambiguity_margin_d2, False
 
     def associate(self, observations: Observations, belief: LandmarkBelief) -> list[Association]:
         trivial = gates.trivial(observations, belief)
@@ -117,11 +149,17 @@ class JcbbPolicy:
         best: dict[int, int] = {}
         self.last_ambiguous = ()
         if pairable:
-            best, rivals = self._search(observations, belief, inn, cands, pairable)
+            margin, reacquiring = self._margin(observations.stamp_ns)
+            best, rivals = self._search(observations, belief, inn, cands, pairable, margin)
             if rivals:
                 self.last_ambiguous = self._ambiguous(best, rivals, belief.positions)
                 for i in self.last_ambiguous:
                     del best[i]
+            if reacquiring:
+                self._reacquiring += 1
+                self._reacquire_dropped += len(self.last_ambiguous)
+            if best:
+                self._last_paired_ns = observations.stamp_ns
         out = gates.decisions(best, d2, belief, self.config.new_gate_d2)
         for i in self.last_ambiguous:  # compatible with something: never NEW
             out[i] = Association(i, Decision.REJECTED, None, out[i].distance)
@@ -151,9 +189,10 @@ class JcbbPolicy:
         inn: Innovations,
         cands: list[IntArray],
         pairable: list[int],
+        margin: float,
     ) -> tuple[dict[int, int], list[dict[int, int]]]:
-        """The best hypothesis and its close rivals (class docstring; none when the
-        ambiguity margin is 0)."""
+        """The best hypothesis and its rivals within ``margin`` (class docstring; none when
+        the margin is 0)."""
         assert belief.joint_hph is not None
         union = sorted({int(j) for i in pairable for j in cands[i]})
         joint = np.asarray(belief.joint_hph(union), dtype=np.float64)
@@ -170,7 +209,6 @@ class JcbbPolicy:
         state = {"nodes": 0, "stopped": False, "timed_out": False}
         best_pairs: list[tuple[int, int]] = []
         best_d2 = math.inf
-        margin = self.config.jcbb_ambiguity_margin_d2
         max_nodes = self.config.jcbb_max_nodes
         keep_rivals = margin > 0
         cost = self.config.jcbb_unpaired_cost_d2
@@ -292,4 +330,3 @@ class JcbbPolicy:
         near = top + margin
         rivals = [dict(p) for d, p in leaves if p and p != best_pairs and d < near]
         return dict(best_pairs), rivals
-
