@@ -14,7 +14,12 @@ from typing import TYPE_CHECKING, Protocol
 
 from twinslam.frontend.errors import ConfigError
 from twinslam.frontend.se2 import Twist2D, wrap_angle
-from twinslam.sim.scenario import CommandConfig, ConstantTwist, TwistSequence, WaypointFollower
+from twinslam.sim.command_config import (
+    CommandConfig,
+    ConstantTwist,
+    TwistSequence,
+    WaypointFollower,
+)
 
 if TYPE_CHECKING:
     from twinslam.sim.world import WorldGeometry

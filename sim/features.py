@@ -17,7 +17,7 @@ import numpy as np
 
 from twinslam.frontend.landmarks import LandmarkKind, TrueLandmarks
 from twinslam.frontend.types import FloatArray
-from twinslam.sim.scenario import World
+from twinslam.sim.world_config import World
 
 #: Ids of wall features start here, apart from the cylinders' ids.
 FIRST_FEATURE_ID = 10_000

@@ -21,7 +21,8 @@ and waypoints are parallel arrays (as nusim's ``obstacles.x`` / ``obstacles.y``)
 names the file and the field (:func:`twinslam.frontend.config.build`).
 
 The world frame is the map frame of REP 105; the arena is the axis-aligned rectangle of inner
-size ``x_length_m`` by ``y_length_m`` centred at ``(center_x_m, center_y_m)``.
+size ``x_length_m`` by ``y_length_m`` centred at ``(center_x_m, center_y_m)``.  The world's
+dataclasses are :mod:`twinslam.sim.world_config`, the commands' :mod:`twinslam.sim.command_config`.
 """
 
 from __future__ import annotations
@@ -30,373 +31,22 @@ import math
 from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
-from typing import Any, Literal
+from typing import Literal
 
 import numpy as np
 
-from twinslam.frontend.checks import require_finite, require_nonnegative, require_positive
+from twinslam.frontend.checks import require_nonnegative, require_positive
 from twinslam.frontend.config import build, dump_parameters, load_parameters, to_dict
-from twinslam.frontend.diffdrive import TB3_MOTOR_CMD_MAX, TB3_MOTOR_CMD_RAD_S
 from twinslam.frontend.errors import ConfigError
 from twinslam.frontend.noise import RangeBearingNoise, WheelNoise
 from twinslam.frontend.robot_description import RobotDescription
 from twinslam.frontend.se2 import Pose2
-from twinslam.frontend.types import FloatArray, IntArray
+from twinslam.sim.command_config import CommandConfig, DriveConfig
 from twinslam.sim.events import EventsConfig
+from twinslam.sim.world_config import World
 
 #: The node name written into scenario files (any single node name is accepted on reading).
 NODE = "twinslam_sim"
-
-
-def _positive(owner: str, **values: float) -> None:
-    checked: dict[str, Any] = dict(values)
-    require_positive(owner.rstrip("."), **checked)
-
-
-def _nonnegative(owner: str, **values: float) -> None:
-    checked: dict[str, Any] = dict(values)
-    require_nonnegative(owner.rstrip("."), **checked)
-
-
-# --------------------------------------------------------------------------------------------
-# world
-# --------------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True, slots=True)
-class Arena:
-    """Rectangular walls: inner size ``x_length_m`` x ``y_length_m`` around the centre.
-
-    The inner faces of the walls are what the lidar sees and the robot bumps into;
-    ``wall_thickness_m`` only matters for drawing.
-    """
-
-    x_length_m: float = 5.0
-    y_length_m: float = 5.0
-    center_x_m: float = 0.0
-    center_y_m: float = 0.0
-    wall_thickness_m: float = 0.1
-
-    def __post_init__(self) -> None:
-        _positive("", x_length_m=self.x_length_m, y_length_m=self.y_length_m)
-        _nonnegative("", wall_thickness_m=self.wall_thickness_m)
-        require_finite("", center_x_m=self.center_x_m, center_y_m=self.center_y_m)
-
-    @property
-    def bounds(self) -> tuple[float, float, float, float]:
-        """Inner faces ``(x_min, x_max, y_min, y_max)`` [m]."""
-        hx, hy = 0.5 * self.x_length_m, 0.5 * self.y_length_m
-        cx, cy = self.center_x_m, self.center_y_m
-        return (cx - hx, cx + hx, cy - hy, cy + hy)
-
-    def wall_segments(self) -> FloatArray:
-        """The four inner wall faces as segments ``(4, 2, 2)``: ``[i] = [[x0, y0], [x1, y1]]``."""
-        x0, x1, y0, y1 = self.bounds
-        corners = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
-        return np.stack([corners, np.roll(corners, -1, axis=0)], axis=1)
-
-
-@dataclass(frozen=True, slots=True)
-class Cylinders:
-    """Cylindrical obstacles (the landmarks) as parallel arrays.
-
-    ``ids`` default to ``0..n-1``; ``radius_m`` of length 1 applies to every cylinder.
-    """
-
-    x_m: tuple[float, ...] = ()
-    y_m: tuple[float, ...] = ()
-    radius_m: tuple[float, ...] = ()
-    ids: tuple[int, ...] = ()
-
-    def __post_init__(self) -> None:
-        n = len(self.x_m)
-        if len(self.y_m) != n:
-            raise ConfigError(f"y_m has {len(self.y_m)} entries but x_m has {n}")
-        radii = self.radius_m
-        if len(radii) == 1 and n != 1:
-            radii = radii * n
-            object.__setattr__(self, "radius_m", radii)
-        if len(radii) != n:
-            raise ConfigError(f"radius_m has {len(radii)} entries but x_m has {n} (give 1 or {n})")
-        ids = self.ids or tuple(range(n))
-        object.__setattr__(self, "ids", ids)
-        if len(ids) != n:
-            raise ConfigError(f"ids has {len(ids)} entries but x_m has {n}")
-        if len(set(ids)) != n:
-            raise ConfigError(f"ids must be unique, got {list(ids)}")
-        for i, (x, y, r) in enumerate(zip(self.x_m, self.y_m, radii, strict=True)):
-            if not (math.isfinite(x) and math.isfinite(y)):
-                raise ConfigError(f"cylinder {i} (id {ids[i]}) has a non-finite centre")
-            _positive("", **{f"radius_m[{i}]": r})
-        if n > 1:
-            centres, sizes = self.centers(), np.array(radii, dtype=np.float64)
-            gap = np.hypot(*(centres[:, None, :] - centres[None, :, :]).transpose(2, 0, 1))
-            gap -= sizes[:, None] + sizes[None, :]
-            gap[np.tril_indices(n)] = np.inf
-            if np.any(gap < 0):
-                i, j = (int(k) for k in np.unravel_index(int(np.argmin(gap)), gap.shape))
-                raise ConfigError(
-                    f"cylinder {j} (id {ids[j]}) at ({self.x_m[j]}, {self.y_m[j]}) overlaps "
-                    f"cylinder {i} (id {ids[i]}) at ({self.x_m[i]}, {self.y_m[i]})"
-                )
-
-    def __len__(self) -> int:
-        return len(self.x_m)
-
-    def centers(self) -> FloatArray:
-        """Centres ``(n, 2)`` [m] in the world frame."""
-        return np.column_stack([np.array(self.x_m, dtype=np.float64),
-                                np.array(self.y_m, dtype=np.float64)]).reshape(-1, 2)
-
-    def radii(self) -> FloatArray:
-        return np.array(self.radius_m, dtype=np.float64)
-
-    def id_array(self) -> IntArray:
-        return np.array(self.ids, dtype=np.int64)
-
-
-@dataclass(frozen=True, slots=True)
-class WallRings:
-    """Walls as closed polygons ("rings"), vertices as parallel arrays: vertex ``i`` at
-    ``(x_m[i], y_m[i])`` belongs to ring ``ring[i]``; a ring's vertices are consecutive and it
-    closes from its last vertex back to its first.  Ring 0 is the outer boundary (free space
-    inside it), every other ring a solid block (free space outside it), as the rooms and
-    pillars of a building.  With rings given they, not the arena's rectangle, are the walls
-    the lidar sees and the robot bumps into; the arena must then enclose them.
-    """
-
-    x_m: tuple[float, ...] = ()
-    y_m: tuple[float, ...] = ()
-    ring: tuple[int, ...] = ()
-
-    def __post_init__(self) -> None:
-        n = len(self.x_m)
-        if len(self.y_m) != n or len(self.ring) != n:
-            raise ConfigError(
-                f"x_m, y_m and ring must have equal lengths, got {n}, {len(self.y_m)}, "
-                f"{len(self.ring)}"
-            )
-        if not all(math.isfinite(v) for v in (*self.x_m, *self.y_m)):
-            raise ConfigError("x_m and y_m must be finite")
-        steps = np.diff(np.array(self.ring, dtype=np.int64))
-        if n and (self.ring[0] != 0 or not np.isin(steps, (0, 1)).all()):
-            raise ConfigError("ring: vertices must be grouped by ring, numbered 0, 1, 2, ...")
-        for r in sorted(set(self.ring)):
-            if self.ring.count(r) < 3:
-                raise ConfigError(f"ring {r} has {self.ring.count(r)} vertices (at least 3)")
-
-    def __bool__(self) -> bool:
-        return len(self.x_m) > 0
-
-    def polygons(self) -> list[FloatArray]:
-        """Each ring's ``(k, 2)`` vertices, ring 0 first."""
-        xy = np.column_stack([np.array(self.x_m, dtype=np.float64),
-                              np.array(self.y_m, dtype=np.float64)]).reshape(-1, 2)
-        ring = np.array(self.ring, dtype=np.int64)
-        return [xy[ring == r] for r in range(int(ring.max()) + 1)] if len(ring) else []
-
-    def segments(self) -> FloatArray:
-        """Every wall of every ring as ``(s, 2, 2)`` segments."""
-        out = [np.stack([p, np.roll(p, -1, axis=0)], axis=1) for p in self.polygons()]
-        return np.concatenate(out) if out else np.zeros((0, 2, 2))
-
-
-@dataclass(frozen=True, slots=True)
-class World:
-    """The arena's walls (or, when given, the wall rings inside it) and the cylinders inside
-    (all wholly inside the arena)."""
-
-    arena: Arena = field(default_factory=Arena)
-    cylinders: Cylinders = field(default_factory=Cylinders)
-    walls: WallRings = field(default_factory=WallRings)
-
-    def wall_segments(self) -> FloatArray:
-        """The walls the lidar sees: the rings' where given, else the arena's four."""
-        return self.walls.segments() if self.walls else self.arena.wall_segments()
-
-    def __post_init__(self) -> None:
-        x0, x1, y0, y1 = self.arena.bounds
-        c = self.cylinders
-        for i, (x, y, r) in enumerate(zip(c.x_m, c.y_m, c.radius_m, strict=True)):
-            if not (x - r > x0 and x + r < x1 and y - r > y0 and y + r < y1):
-                raise ConfigError(
-                    f"cylinders: cylinder {i} (id {c.ids[i]}) at ({x}, {y}) with radius {r} m "
-                    f"is not inside the arena x in [{x0}, {x1}], y in [{y0}, {y1}]"
-                )
-
-
-# --------------------------------------------------------------------------------------------
-# commands
-# --------------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True, slots=True)
-class ConstantTwist:
-    """Drive with one body twist for the whole run."""
-
-    vx_m_s: float = 0.1
-    omega_rad_s: float = 0.0
-
-    def __post_init__(self) -> None:
-        require_finite("", vx_m_s=self.vx_m_s, omega_rad_s=self.omega_rad_s)
-
-
-@dataclass(frozen=True, slots=True)
-class TwistSequence:
-    """Hold twist ``i`` (``vx_m_s[i]``, ``omega_rad_s[i]``) for ``durations_s[i]`` seconds, in
-    order; after the last one stop, or start over if ``repeat``."""
-
-    durations_s: tuple[float, ...] = ()
-    vx_m_s: tuple[float, ...] = ()
-    omega_rad_s: tuple[float, ...] = ()
-    repeat: bool = False
-
-    def __post_init__(self) -> None:
-        n = len(self.durations_s)
-        if len(self.vx_m_s) != n or len(self.omega_rad_s) != n:
-            raise ConfigError(
-                f"durations_s, vx_m_s and omega_rad_s must have equal lengths, got "
-                f"{n}, {len(self.vx_m_s)}, {len(self.omega_rad_s)}"
-            )
-        for i, d in enumerate(self.durations_s):
-            _positive("", **{f"durations_s[{i}]": d})
-        for name in ("vx_m_s", "omega_rad_s"):
-            if not all(math.isfinite(v) for v in getattr(self, name)):
-                raise ConfigError(f"{name} must be finite")
-
-
-@dataclass(frozen=True, slots=True)
-class WaypointFollower:
-    """Visit the points ``(x_m[i], y_m[i])`` in order, ``laps`` times, then stop.
-
-    Turn-then-go with pure pursuit (Coulter 1992): with ``e`` the bearing of the target in the
-    body frame and ``d`` its distance, the robot turns in place (``v = 0``,
-    ``omega = clip(turn_gain e)``) once ``|e| > turn_in_place_rad``, until ``|e| < align_rad``;
-    otherwise it drives at ``v = speed_m_s`` on the arc through the target, curvature
-    ``kappa = 2 sin(e) / d``, so ``omega = v kappa`` (clipped to ``max_omega_rad_s``).  A target
-    closer than ``tolerance_m`` counts as reached.  Twists are diff-drive feasible by
-    construction (``vy = 0``).
-    """
-
-    x_m: tuple[float, ...] = ()
-    y_m: tuple[float, ...] = ()
-    speed_m_s: float = 0.15
-    max_omega_rad_s: float = 1.0
-    turn_gain: float = 2.0
-    turn_in_place_rad: float = 0.6
-    align_rad: float = 0.03
-    tolerance_m: float = 0.05
-    laps: int = 1
-
-    def __post_init__(self) -> None:
-        if len(self.x_m) != len(self.y_m):
-            raise ConfigError(f"y_m has {len(self.y_m)} entries but x_m has {len(self.x_m)}")
-        if not all(math.isfinite(v) for v in (*self.x_m, *self.y_m)):
-            raise ConfigError("waypoints must be finite")
-        _positive(
-            "",
-            speed_m_s=self.speed_m_s,
-            max_omega_rad_s=self.max_omega_rad_s,
-            turn_gain=self.turn_gain,
-            turn_in_place_rad=self.turn_in_place_rad,
-            align_rad=self.align_rad,
-            tolerance_m=self.tolerance_m,
-        )
-        if self.laps < 1:
-            raise ConfigError(f"laps must be >= 1, got {self.laps}")
-
-    def points(self) -> FloatArray:
-        return np.column_stack([np.array(self.x_m, dtype=np.float64),
-                                np.array(self.y_m, dtype=np.float64)]).reshape(-1, 2)
-
-
-@dataclass(frozen=True, slots=True)
-class WallFollowing:
-    """Follow the wall on the left and turn left at every opening wide enough
-    (:class:`twinslam.sim.wall_follower.WallFollower`, the states of a corridor navigator).
-
-    - ``speed_m_s`` going straight, ``slow_speed_m_s`` once anything ahead is nearer than
-      ``slow_distance_m``; nearer than ``stop_distance_m`` the robot turns away in place.
-    - ``wall_distance_m``: the distance kept from the left wall; ``distance_gain`` [rad/m]
-      and ``heading_gain`` [1/s] steer towards it and parallel to the wall.
-    - ``reorient_rad``: off parallel by more than this, the robot stops and turns in place
-      until within ``align_rad``.
-    - ``opening_range_m``: the left side is open where the beam square to the left reaches
-      farther than this; an open stretch at least ``opening_min_width_m`` long is an opening to
-      turn into (narrower gaps, such as doors, are passed); the robot then turns left by 90
-      degrees in place at ``turn_omega_rad_s`` and drives on until the left wall is back.
-    - ``laps``: the run stops after this many left turns divided by four (a rectangular
-      loop), or at the scenario's end.
-    """
-
-    speed_m_s: float = 0.4
-    slow_speed_m_s: float = 0.1
-    slow_distance_m: float = 0.6
-    stop_distance_m: float = 0.35
-    wall_distance_m: float = 1.0
-    distance_gain: float = 0.5
-    heading_gain: float = 1.5
-    reorient_rad: float = math.radians(15.0)
-    align_rad: float = math.radians(2.0)
-    max_omega_rad_s: float = 0.6
-    turn_omega_rad_s: float = 0.5
-    opening_range_m: float = 2.5
-    opening_min_width_m: float = 1.0
-    laps: int = 2
-
-    def __post_init__(self) -> None:
-        _positive(
-            "",
-            speed_m_s=self.speed_m_s,
-            slow_speed_m_s=self.slow_speed_m_s,
-            slow_distance_m=self.slow_distance_m,
-            stop_distance_m=self.stop_distance_m,
-            wall_distance_m=self.wall_distance_m,
-            reorient_rad=self.reorient_rad,
-            align_rad=self.align_rad,
-            max_omega_rad_s=self.max_omega_rad_s,
-            turn_omega_rad_s=self.turn_omega_rad_s,
-            opening_range_m=self.opening_range_m,
-            opening_min_width_m=self.opening_min_width_m,
-        )
-        _nonnegative("", distance_gain=self.distance_gain, heading_gain=self.heading_gain)
-        if self.laps < 1:
-            raise ConfigError(f"laps must be >= 1, got {self.laps}")
-
-
-@dataclass(frozen=True, slots=True)
-class CommandConfig:
-    """Which command source drives the robot, and the parameters of each source."""
-
-    source: Literal["constant", "sequence", "waypoints", "wall_following"] = "constant"
-    constant: ConstantTwist = field(default_factory=ConstantTwist)
-    sequence: TwistSequence = field(default_factory=TwistSequence)
-    waypoints: WaypointFollower = field(default_factory=WaypointFollower)
-    wall_following: WallFollowing = field(default_factory=WallFollowing)
-
-    def __post_init__(self) -> None:
-        if self.source == "sequence" and not self.sequence.durations_s:
-            raise ConfigError("sequence: source 'sequence' needs at least one twist")
-        if self.source == "waypoints" and not self.waypoints.x_m:
-            raise ConfigError("waypoints: source 'waypoints' needs at least one waypoint")
-
-
-@dataclass(frozen=True, slots=True)
-class DriveConfig:
-    """How wheel-rate commands reach the motors.
-
-    ``max_wheel_rate_rad_s``: commands beyond it are scaled down, both wheels by one factor so
-    the path's curvature is kept (TurtleBot3 Burger: 265 units of 0.024 rad/s = 6.36 rad/s).
-    ``motor_commands``: pass each rate through the TurtleBot3 motor-command conventions
-    (:func:`twinslam.frontend.diffdrive.motor_command`: 0.024 rad/s units, truncation toward
-    zero, saturation at +/-265) as the real robot's ``turtle_control`` does.
-    """
-
-    max_wheel_rate_rad_s: float = TB3_MOTOR_CMD_MAX * TB3_MOTOR_CMD_RAD_S
-    motor_commands: bool = False
-
-    def __post_init__(self) -> None:
-        _positive("", max_wheel_rate_rad_s=self.max_wheel_rate_rad_s)
 
 
 # --------------------------------------------------------------------------------------------
@@ -432,14 +82,14 @@ class LidarConfig:
     def __post_init__(self) -> None:
         if self.beams < 1:
             raise ConfigError(f"beams must be >= 1, got {self.beams}")
-        _positive(
+        require_positive(
             "",
             angle_increment_rad=self.angle_increment_rad,
             range_max_m=self.range_max_m,
             range_resolution_m=self.range_resolution_m,
             rate_hz=self.rate_hz,
         )
-        _nonnegative("", range_min_m=self.range_min_m)
+        require_nonnegative("", range_min_m=self.range_min_m)
         if not math.isfinite(self.angle_min_rad):
             raise ConfigError("angle_min_rad must be finite")
         if self.range_min_m >= self.range_max_m:
@@ -471,7 +121,7 @@ class LandmarkSensorConfig:
     occlusion: bool = True
 
     def __post_init__(self) -> None:
-        _positive("", max_range_m=self.max_range_m, rate_hz=self.rate_hz)
+        require_positive("", max_range_m=self.max_range_m, rate_hz=self.rate_hz)
 
 
 @dataclass(frozen=True, slots=True)
@@ -501,7 +151,7 @@ class SimNoise:
     )
 
     def __post_init__(self) -> None:
-        _nonnegative(
+        require_nonnegative(
             "",
             wheel_rate_std_rad_s=self.wheel_rate_std_rad_s,
             lidar_range_std_m=self.lidar_range_std_m,
@@ -533,8 +183,8 @@ class Rates:
     truth_hz: float = 50.0
 
     def __post_init__(self) -> None:
-        _positive("", physics_hz=self.physics_hz, encoder_hz=self.encoder_hz,
-                  truth_hz=self.truth_hz)
+        require_positive("", physics_hz=self.physics_hz, encoder_hz=self.encoder_hz,
+                         truth_hz=self.truth_hz)
 
     @property
     def physics_step_ns(self) -> int:

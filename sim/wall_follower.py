@@ -30,7 +30,7 @@ import math
 import numpy as np
 
 from twinslam.frontend.se2 import Twist2D, wrap_angle
-from twinslam.sim.scenario import WallFollowing
+from twinslam.sim.command_config import WallFollowing
 from twinslam.sim.world import WorldGeometry
 
 #: Body-frame angles of the rays that see the left wall [rad].

@@ -21,7 +21,7 @@ import math
 import numpy as np
 
 from twinslam.frontend.types import FloatArray
-from twinslam.sim.scenario import World
+from twinslam.sim.world_config import World
 
 #: Numerical slack when testing "inside an obstacle" [m].
 CONTACT_EPS_M = 1e-9

@@ -25,15 +25,8 @@ from twinslam.graph.slam import GraphConfig, GraphSlam
 from twinslam.sim.features import wall_features
 from twinslam.sim.robot import simulate_motion
 from twinslam.sim.run import simulate
-from twinslam.sim.scenario import (
-    Arena,
-    Cylinders,
-    Scenario,
-    SimNoise,
-    WallRings,
-    World,
-    load_scenario,
-)
+from twinslam.sim.scenario import Scenario, SimNoise, load_scenario
+from twinslam.sim.world_config import Arena, Cylinders, WallRings, World
 
 CORNER, DOOR = int(LandmarkKind.CORNER), int(LandmarkKind.DOOR_EDGE)
 

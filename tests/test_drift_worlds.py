@@ -11,17 +11,11 @@ import pytest
 
 from twinslam.frontend.errors import ConfigError
 from twinslam.frontend.se2 import Pose2
+from twinslam.sim.command_config import CommandConfig, ConstantTwist
 from twinslam.sim.events import Displacements, EventsConfig, SlipPatches
 from twinslam.sim.robot import simulate_motion
 from twinslam.sim.run import simulate
-from twinslam.sim.scenario import (
-    CommandConfig,
-    ConstantTwist,
-    Scenario,
-    SimNoise,
-    load_scenario,
-    scenario_to_yaml,
-)
+from twinslam.sim.scenario import Scenario, SimNoise, load_scenario, scenario_to_yaml
 
 DRIFT_WORLDS = ("sparse_hall", "figure_eight", "hall_events")
 

@@ -24,27 +24,22 @@ from twinslam.frontend.odometry import WheelOdometry
 from twinslam.frontend.robot_description import RobotDescription
 from twinslam.frontend.se2 import Pose2, Twist2D, wrap_angle
 from twinslam.frontend.types import LandmarkSample, Recording, ScanSample, TruthSample, WheelSample
+from twinslam.sim.command_config import CommandConfig, ConstantTwist, DriveConfig, TwistSequence
 from twinslam.sim.commands import SequenceSource
 from twinslam.sim.robot import simulate_motion
 from twinslam.sim.run import simulate
 from twinslam.sim.scenario import (
-    Arena,
-    CommandConfig,
-    ConstantTwist,
-    Cylinders,
-    DriveConfig,
     LandmarkSensorConfig,
     LidarConfig,
     Scenario,
     SimNoise,
-    TwistSequence,
-    World,
     load_scenario,
     scenario_to_yaml,
     shipped_worlds,
 )
 from twinslam.sim.sensors import lidar_readings
 from twinslam.sim.world import WorldGeometry
+from twinslam.sim.world_config import Arena, Cylinders, World
 
 ROBOT = RobotDescription()
 
