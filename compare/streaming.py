@@ -32,14 +32,13 @@ from __future__ import annotations
 
 import gc
 import logging
-import os
-import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from twinslam.compare.innovation_noise import InnovationNoise
 from twinslam.compare.outcome import EstimatorRun, RunResult
+from twinslam.compare.progress import ProgressBar, want_progress
 from twinslam.frontend.backend import Backend, Diagnostics, HeadingUpdates, Smoother
 from twinslam.frontend.consistency import ConsistencyReport
 from twinslam.frontend.errors import BrokenError, ConfigError, TwinslamError
@@ -243,34 +242,6 @@ def _order(sample: Sample) -> int:
     return 2
 
 
-def _want_progress(progress: bool | None) -> bool:
-    if progress is not None:
-        return progress
-    return sys.stderr.isatty() and not os.environ.get("CI")
-
-
-class _Progress:
-    """A rich progress bar on a terminal; nothing otherwise."""
-
-    def __init__(self, enabled: bool, total: int, label: str) -> None:
-        self._bar: Any = None
-        self._task: Any = None
-        if enabled:
-            from rich.progress import Progress
-
-            self._bar = Progress(transient=True)
-            self._bar.start()
-            self._task = self._bar.add_task(label, total=total)
-
-    def advance(self, n: int) -> None:
-        if self._bar is not None:
-            self._bar.update(self._task, advance=n)
-
-    def close(self) -> None:
-        if self._bar is not None:
-            self._bar.stop()
-
-
 class _Pass:
     """The back ends' calls of one pass, each timed and guarded (module docstring)."""
 
@@ -414,7 +385,7 @@ def run(
         odom_poses.append((step.stamp_ns, step.odom_pose))
         calls.predict(step)
 
-    bar = _Progress(_want_progress(progress), len(samples), f"twinslam {recording.name}")
+    bar = ProgressBar(want_progress(progress), len(samples), f"twinslam {recording.name}")
     # The recording's samples (hundreds of thousands of objects on a 15-minute run) live through
     # the whole pass; without this the garbage collector re-scans them again and again.
     # Unfrozen when the pass ends.
