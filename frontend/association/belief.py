@@ -32,7 +32,7 @@ class LandmarkBelief:
     - ``joint_hph``: given landmark *indices* (into the arrays above) ``j_1..j_k``, the stacked
       ``(2k, 2k)`` ``H P H^T`` with the cross terms, for joint compatibility; ``None`` when the
       back end cannot form it (then ``jcbb`` refuses with a clear error).
-    - ``kinds``: ``(m,)`` :class:`~twinslam.frontend.types.LandmarkKind` codes (``None``: all
+    - ``kinds``: ``(m,)`` :class:`~twinslam.frontend.landmarks.LandmarkKind` codes (``None``: all
       cylinders); an observation is never paired with a landmark of another kind.
     """
 

@@ -112,7 +112,7 @@ class JcbbPolicy:
         short (a run with ``jcbb_time_stops`` above 0 is not reproducible from its config);
         with ``jcbb_reacquire_after_s``, the searches after a blind stretch and the pairings
         they dropped as ambiguous."""
-        out = {
+        out: dict[str, float] = {
             "jcbb_searches": self._searches,
             "jcbb_node_stops": self._node_stops,
             "jcbb_time_stops": self._time_stops,
