@@ -398,16 +398,15 @@ def test_jcbb_after_a_blind_stretch_rejects_a_sighting_two_parts_of_the_map_expl
         assert decisions(late) == [expected]
     assert policy.diagnostics()["jcbb_reacquire_searches"] == 1
     assert policy.diagnostics()["jcbb_reacquire_dropped"] == 1
-    # the re-acquisition lasts until a pairing is kept: a sighting only one landmark explains
-    # (the belief's heading right again) is paired, and the normal margin is back
+    # a batch of two is left to the joint test and the usual margin, and a pairing kept ends
+    # the re-acquisition: the next lone sighting is judged with the usual margin again
     right = policy.associate(
         dataclasses.replace(seen, stamp_ns=31 * 10**9), belief(Pose2.identity(), LOOK_ALIKE)
     )
     assert decisions(right) == [(Decision.MATCHED, 10), (Decision.MATCHED, 11)]
-    assert policy.diagnostics()["jcbb_reacquire_searches"] == 2
     again = policy.associate(_after_a_blind_turn(32.0)[0], bel)
     assert decisions(again) == [(Decision.MATCHED, 11)]
-    assert policy.diagnostics()["jcbb_reacquire_searches"] == 2
+    assert policy.diagnostics()["jcbb_reacquire_searches"] == 1
 
 
 def _joint_d2(obs: Observations, bel: LandmarkBelief, pairs: list[tuple[int, int]]) -> float:

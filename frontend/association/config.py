@@ -155,10 +155,10 @@ class AssociationConfig:
       with a landmark farther than the radius from the best's (:class:`JcbbPolicy`); a margin
       of 0 (the default) is the classic JCBB, which always commits to its best hypothesis.
     - ``jcbb_reacquire_after_s`` (``None``: off) / ``jcbb_reacquire_margin_d2``: after a blind
-      stretch (no pairing by ``jcbb`` for at least this long, once it has paired), the
-      ambiguity margin of the next searches is ``jcbb_reacquire_margin_d2`` instead of
-      ``jcbb_ambiguity_margin_d2``, until a pairing is kept (:class:`JcbbPolicy`, "After a blind
-      stretch").
+      stretch (no pairing by ``jcbb`` for at least this long, once it has paired), a lone
+      sighting (one observation with candidates) is judged with the ambiguity margin
+      ``jcbb_reacquire_margin_d2`` instead of ``jcbb_ambiguity_margin_d2``, until a pairing is
+      kept (:class:`JcbbPolicy`, "After a blind stretch").
     - ``jcbb_unpaired_cost_d2``: what leaving an observation unpaired costs in ``jcbb``'s
       ranking of hypotheses, in units of joint ``D2``.  Infinite (the default) is the classic
       JCBB: the most pairings win, then the least ``D2``.  Finite, the best hypothesis is the one

@@ -77,19 +77,20 @@ class JcbbPolicy:
     observations it left unpaired reaches the best score (plus the ambiguity margin when
     rivals are kept); rivals are the hypotheses within the margin of the best score.
 
-    **After a blind stretch** (``jcbb_reacquire_after_s`` set).  When the robot has seen nothing
-    it could pair for that long, its pose may be off by more than its covariance says: odometry
-    through a long turn errs by more than its noise model admits, and then the first sighting
-    can fit a wrong landmark better than the right one, because the wrong one happens to stand
-    where the drifted pose predicts.  A small margin then commits to it, every later match
-    follows the wrong pose, and the map is built a second time.  So from the first search
-    after such a stretch until a pairing is kept, the ambiguity margin is
-    ``jcbb_reacquire_margin_d2`` (at ``match_gate_d2``: any rival hypothesis that pairs an
-    observation with a far landmark and is not worse by a whole gate): a lone sighting that two
-    parts of the map explain is rejected, and the robot re-acquires the map from a sighting, or
-    a constellation, that only one part explains.  Before the first pairing of a run there is
-    no map to re-acquire.  :meth:`diagnostics` counts these searches and the pairings they
-    dropped.
+    **After a blind stretch** (``jcbb_reacquire_after_s`` set; off by default).  When the robot
+    has seen nothing it could pair for that long, its pose may be off by more than its
+    covariance says: odometry through a long turn errs by more than its noise model admits, and
+    then a lone sighting can fit a wrong landmark better than the right one, because the wrong
+    one happens to stand where the drifted pose predicts.  A small margin then commits to it,
+    every later match follows the wrong pose, and the map is built a second time.  So from the
+    first search after such a stretch until a pairing is kept, a search with one observation
+    that has candidates is judged with the margin ``jcbb_reacquire_margin_d2`` (at
+    ``match_gate_d2``: any rival pairing with a far landmark that is not worse by a whole gate
+    rejects it); a batch of several is left to the joint test and the usual margin.  Before the
+    first pairing of a run there is no map to re-acquire.  :meth:`diagnostics` counts these
+    searches and the pairings they dropped.  On MR.CLAM it repairs one failing robot and ruins
+    another whose filter is uncertain after its stretches (every lone sighting then has a far
+    rival, and the filter starves): measured in ``docs/mrclam.md``, not in the shipped overlay.
     """
 
     name = "jcbb"
@@ -122,12 +123,15 @@ class JcbbPolicy:
             out["jcbb_reacquire_dropped"] = self._reacquire_dropped
         return out
 
-    def _margin(self, stamp_ns: int) -> tuple[float, bool]:
-        """The ambiguity margin of a search at ``stamp_ns``, and whether it follows a blind
-        stretch (class docstring)."""
+    def _margin(self, stamp_ns: int, pairable: int) -> tuple[float, bool]:
+        """The ambiguity margin of a search at ``stamp_ns`` with ``pairable`` observations that
+        have candidates, and whether it is a lone sighting after a blind stretch (class
+        docstring)."""
         after = self.config.jcbb_reacquire_after_s
         last = self._last_paired_ns
-        if after is not None and last is not None and stamp_ns - last >= after * 1e9:
+        if pairable > 1 or after is None or last is None:
+            return self.config.jcbb_ambiguity_margin_d2, False
+        if stamp_ns - last >= after * 1e9:
             return self.config.jcbb_reacquire_margin_d2, True
         return self.config.jcbb_ambiguity_margin_d2, False
 
@@ -149,7 +153,7 @@ class JcbbPolicy:
         best: dict[int, int] = {}
         self.last_ambiguous = ()
         if pairable:
-            margin, reacquiring = self._margin(observations.stamp_ns)
+            margin, reacquiring = self._margin(observations.stamp_ns, len(pairable))
             best, rivals = self._search(observations, belief, inn, cands, pairable, margin)
             if rivals:
                 self.last_ambiguous = self._ambiguous(best, rivals, belief.positions)
