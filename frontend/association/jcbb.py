@@ -104,8 +104,10 @@ class JcbbPolicy:
         self._searches = 0
         self._node_stops = 0
         self._time_stops = 0
+        after = config.jcbb_reacquire_after_s
+        self._reacquire_after_ns = None if after is None else int(after * 1e9)
         self._last_paired_ns: int | None = None
-        self._reacquiring = 0
+        self._reacquire_searches = 0
         self._reacquire_dropped = 0
 
     def diagnostics(self) -> dict[str, float]:
@@ -118,22 +120,16 @@ class JcbbPolicy:
             "jcbb_node_stops": self._node_stops,
             "jcbb_time_stops": self._time_stops,
         }
-        if self.config.jcbb_reacquire_after_s is not None:
-            out["jcbb_reacquire_searches"] = self._reacquiring
+        if self._reacquire_after_ns is not None:
+            out["jcbb_reacquire_searches"] = self._reacquire_searches
             out["jcbb_reacquire_dropped"] = self._reacquire_dropped
         return out
 
-    def _margin(self, stamp_ns: int, pairable: int) -> tuple[float, bool]:
-        """The ambiguity margin of a search at ``stamp_ns`` with ``pairable`` observations that
-        have candidates, and whether it is a lone sighting after a blind stretch (class
-        docstring)."""
-        after = self.config.jcbb_reacquire_after_s
-        last = self._last_paired_ns
-        if pairable > 1 or after is None or last is None:
-            return self.config.jcbb_ambiguity_margin_d2, False
-        if stamp_ns - last >= after * 1e9:
-            return self.config.jcbb_reacquire_margin_d2, True
-        return self.config.jcbb_ambiguity_margin_d2, False
+    def _lone_after_blind_stretch(self, stamp_ns: int, pairable: int) -> bool:
+        """Whether a search at ``stamp_ns`` with ``pairable`` observations that have
+        candidates is a lone sighting after a blind stretch (class docstring)."""
+        after, last = self._reacquire_after_ns, self._last_paired_ns
+        return pairable == 1 and after is not None and last is not None and stamp_ns - last >= after
 
     def associate(self, observations: Observations, belief: LandmarkBelief) -> list[Association]:
         trivial = gates.trivial(observations, belief)
@@ -153,14 +149,16 @@ class JcbbPolicy:
         best: dict[int, int] = {}
         self.last_ambiguous = ()
         if pairable:
-            margin, reacquiring = self._margin(observations.stamp_ns, len(pairable))
+            reacquiring = self._lone_after_blind_stretch(observations.stamp_ns, len(pairable))
+            c = self.config
+            margin = c.jcbb_reacquire_margin_d2 if reacquiring else c.jcbb_ambiguity_margin_d2
             best, rivals = self._search(observations, belief, inn, cands, pairable, margin)
             if rivals:
                 self.last_ambiguous = self._ambiguous(best, rivals, belief.positions)
                 for i in self.last_ambiguous:
                     del best[i]
             if reacquiring:
-                self._reacquiring += 1
+                self._reacquire_searches += 1
                 self._reacquire_dropped += len(self.last_ambiguous)
             if best:
                 self._last_paired_ns = observations.stamp_ns
